@@ -1,0 +1,347 @@
+"""Tests for tgo.banded: band storage, banded Cholesky, scan-based solve vs dense / sequential solves."""
+
+import functools
+import zlib
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tgo.banded import (
+    BandedCholesky,
+    banded_cholesky,
+    banded_from_dense,
+    banded_matvec,
+    banded_to_dense,
+    solve_banded_spd,
+)
+
+DTYPE = torch.float64
+SEED = 1234
+RTOL = 1e-10  # ‖x - x_ref‖ / ‖x_ref‖ against torch.linalg.solve
+# The optimizer's metric (1/dt) KᵀWK at n >= 512 has cond(A) ~ 1e8: there LAPACK itself is ~1e-10 off an
+# extended-precision reference (see test_metric_accuracy_vs_long_double), so the two solvers may differ by ~2e-10.
+RTOL_ILL = 1e-9
+BANDWIDTHS = (1, 2, 3)
+RHS_COLS = (1, 7)
+BATCH_SIZES = (1, 7, 64, 512)
+SMALL_SIZES = [(1, 5), (7, 64), (3, 130)]  # (B, n): every matrix kind, bandwidth and R
+LARGE_SIZES = [(512, 256), (64, 1024), (512, 1024)]  # (B, n): a subset of (kind, p, R), see LARGE_CASES
+DENSE_CHECK_MAX = 4  # batch elements compared against the dense solve (dense n=1024 solves are costly)
+CASES = [(kind, p) for kind in ("kwk", "diagdom") for p in BANDWIDTHS] + [("metric", 1)]
+LARGE_CASES = [("metric", 1, 1), ("metric", 1, 7), ("kwk", 2, 7), ("diagdom", 3, 1)]  # (kind, p, R)
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+# ---------------------------------------------------------------------- helpers
+def make_gen(*key) -> torch.Generator:
+    """A generator seeded deterministically from SEED and a key."""
+    return torch.Generator().manual_seed(SEED + zlib.crc32(repr(key).encode()))
+
+
+def lower_band_mask(p: int, n: int) -> torch.Tensor:
+    """(p+1, n) mask of the used band entries (i >= k)."""
+    return (torch.arange(n)[None, :] >= torch.arange(p + 1)[:, None]).to(DTYPE)
+
+
+def kwk_band(kband: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """Band of KᵀWK for lower-banded K (kband (..., p+1, n), kband[k, i] = K[i, i-k]) and W = diag(w) (..., n).
+
+    (KᵀWK)[i, i-k] = sum_t K[i+t, i] w[i+t] K[i+t, i-k], t = 0..p-k.
+    """
+    p, n = kband.shape[-2] - 1, kband.shape[-1]
+    band = torch.zeros_like(kband)  # (..., p+1, n)
+    for k in range(p + 1):
+        for t in range(p + 1 - k):
+            prod = kband[..., t, :] * kband[..., t + k, :] * w  # (..., n), indexed by m = i + t
+            band[..., k, : n - t] += prod[..., t:]
+    return band
+
+
+def random_band(kind: str, B: int, n: int, p: int, gen: torch.Generator) -> torch.Tensor:
+    """A random SPD band (B, p+1, n) of the given kind."""
+    mask = lower_band_mask(p, n)
+    if kind == "kwk":  # KᵀWK, K lower-banded and row diagonally dominant (difference-like, well conditioned)
+        diag = 1 + torch.rand(B, n, generator=gen, dtype=DTYPE)
+        kband = (2 * torch.rand(B, p + 1, n, generator=gen, dtype=DTYPE) - 1) * (0.9 / max(p, 1)) * diag[:, None]
+        kband[:, 0] = diag
+        w = 0.1 + torch.rand(B, n, generator=gen, dtype=DTYPE)
+        return kwk_band(kband * mask, w)
+    if kind == "diagdom":  # random symmetric, strictly diagonally dominant with positive diagonal
+        band = (2 * torch.rand(B, p + 1, n, generator=gen, dtype=DTYPE) - 1) * mask
+        absrow = banded_matvec(band.abs(), torch.ones(B, n, dtype=DTYPE)) - band[:, 0].abs()  # sum_j≠i |A_ij|
+        band[:, 0] = absrow + 0.1 + torch.rand(B, n, generator=gen, dtype=DTYPE)
+        return band
+    if kind == "metric":  # the optimizer's metric (1/dt) KᵀWK, K the first-difference matrix, w in 1e-3..1
+        assert p == 1
+        kband = torch.stack([torch.ones(B, n, dtype=DTYPE), -torch.ones(B, n, dtype=DTYPE)], dim=1) * mask
+        w = 10 ** (-3 * torch.rand(B, n, generator=gen, dtype=DTYPE))
+        dt = 0.05
+        return kwk_band(kband, w) / dt
+    raise ValueError(kind)
+
+
+@functools.lru_cache(maxsize=8)
+def problem(kind: str, p: int, B: int, n: int):
+    """Cached (band, factorization) so that the R variants and the different checks share one factor."""
+    band = random_band(kind, B, n, p, make_gen("band", kind, p, B, n))
+    return band, BandedCholesky(band)
+
+
+def rel_err(x: torch.Tensor, ref: torch.Tensor) -> float:
+    """max over batch elements of ‖x - ref‖ / ‖ref‖ over (n, R)."""
+    return float(((x - ref).norm(dim=(-2, -1)) / ref.norm(dim=(-2, -1))).max())
+
+
+def dense_check_idx(B: int) -> torch.Tensor:
+    return torch.linspace(0, B - 1, min(B, DENSE_CHECK_MAX)).round().long().unique()
+
+
+def check_against_dense(kind, p, B, n, R):
+    band, chol = problem(kind, p, B, n)
+    b = torch.randn(B, n, R, generator=make_gen("rhs", kind, p, B, n, R), dtype=DTYPE)
+    x = chol.solve(b)  # (B, n, R)
+    assert x.shape == b.shape and x.dtype == DTYPE
+    idx = dense_check_idx(B)
+    x_ref = torch.linalg.solve(banded_to_dense(band[idx]), b[idx])
+    tol = RTOL_ILL if kind == "metric" and n >= 512 else RTOL
+    assert rel_err(x[idx], x_ref) < tol
+    # every batch element: componentwise backward error |Ax - b| <= eps' |A||x|
+    res = (banded_matvec(band, x) - b).abs()
+    assert bool((res <= 1e-12 * banded_matvec(band.abs(), x.abs()) + 1e-300).all())
+
+
+def dense_lower(Lband: torch.Tensor) -> torch.Tensor:
+    """Dense lower-triangular L (..., n, n) from band form."""
+    p, n = Lband.shape[-2] - 1, Lband.shape[-1]
+    L = torch.diag_embed(Lband[..., 0, :])
+    for k in range(1, min(p, n - 1) + 1):
+        L = L + torch.diag_embed(Lband[..., k, k:], offset=-k)
+    return L
+
+
+# ---------------------------------------------------------------------- solve vs dense
+@pytest.mark.parametrize("R", RHS_COLS)
+@pytest.mark.parametrize("kind,p", CASES)
+@pytest.mark.parametrize("B,n", SMALL_SIZES)
+def test_solve_matches_dense_small(B, n, kind, p, R):
+    check_against_dense(kind, p, B, n, R)
+
+
+@pytest.mark.parametrize("kind,p,R", LARGE_CASES)
+@pytest.mark.parametrize("B,n", LARGE_SIZES)
+def test_solve_matches_dense_large(B, n, kind, p, R):
+    check_against_dense(kind, p, B, n, R)
+
+
+def test_metric_accuracy_vs_long_double():
+    """At n=1024 the metric is ill conditioned: both solvers are ~1e-10 off a long-double Thomas solve."""
+    B, n = 4, 1024
+    band, chol = problem("metric", 1, B, n)
+    b = torch.randn(B, n, 1, generator=make_gen("ld"), dtype=DTYPE)
+    d = band[:, 0].numpy().astype(np.longdouble)  # (B, n)
+    e = band[:, 1].numpy().astype(np.longdouble)  # e[:, i] = A[i, i-1]
+    y = b[..., 0].numpy().astype(np.longdouble)
+    for i in range(1, n):  # Thomas algorithm, vectorized over the batch
+        m = e[:, i] / d[:, i - 1]
+        d[:, i] -= m * e[:, i]
+        y[:, i] -= m * y[:, i - 1]
+    x_ld = y.copy()
+    x_ld[:, -1] /= d[:, -1]
+    for i in range(n - 2, -1, -1):
+        x_ld[:, i] = (y[:, i] - e[:, i + 1] * x_ld[:, i + 1]) / d[:, i]
+
+    def err(x):
+        diff = x[..., 0].numpy().astype(np.longdouble) - x_ld
+        return float((np.linalg.norm(diff, axis=-1) / np.linalg.norm(x_ld, axis=-1)).max())
+
+    err_scan, err_dense = err(chol.solve(b)), err(torch.linalg.solve(banded_to_dense(band), b))
+    assert err_scan < RTOL_ILL / 2 and err_dense < RTOL_ILL / 2
+
+
+# ---------------------------------------------------------------------- factorization / sequential / matvec
+@pytest.mark.parametrize("kind,p", CASES)
+@pytest.mark.parametrize("B,n", [(7, 64), (2, 300)])
+def test_factor_reconstructs(B, n, kind, p):
+    band, chol = problem(kind, p, B, n)
+    assert chol.L.shape == band.shape and chol.p == p and chol.n == n
+    assert bool((chol.L[:, 0] > 0).all())
+    L = dense_lower(chol.L)
+    A = banded_to_dense(band)
+    assert float((L @ L.mT - A).norm() / A.norm()) < 1e-14
+
+
+@pytest.mark.parametrize("R", RHS_COLS)
+@pytest.mark.parametrize("kind,p", CASES)
+@pytest.mark.parametrize("B,n", [(1, 5), (7, 64), (64, 1024)])
+def test_sequential_matches_scan(B, n, kind, p, R):
+    _, chol = problem(kind, p, B, n)
+    b = torch.randn(B, n, R, generator=make_gen("seq", B, n, R), dtype=DTYPE)
+    assert rel_err(chol.solve_sequential(b), chol.solve(b)) < 1e-12
+
+
+@pytest.mark.parametrize("kind,p", CASES)
+def test_matvec_matches_dense_and_inverts_solve(kind, p):
+    B, n = 5, 40
+    band, chol = problem(kind, p, B, n)
+    x = torch.randn(B, n, 3, generator=make_gen("mv", kind, p), dtype=DTYPE)
+    assert rel_err(banded_matvec(band, x), banded_to_dense(band) @ x) < 1e-14
+    assert rel_err(banded_matvec(band, chol.solve(x)), x) < 1e-12
+
+
+# ---------------------------------------------------------------------- band storage
+@pytest.mark.parametrize("p", (0,) + BANDWIDTHS)
+def test_band_storage_roundtrip(p):
+    g = make_gen("roundtrip", p)
+    B, n = 3, 9
+    X = torch.randn(B, n, n, generator=g, dtype=DTYPE)
+    i, j = torch.meshgrid(torch.arange(n), torch.arange(n), indexing="ij")
+    A = (X + X.mT) * ((i - j).abs() <= p)  # symmetric, bandwidth p
+    band = banded_from_dense(A, p)
+    assert band.shape == (B, p + 1, n)
+    for k in range(p + 1):
+        for r in range(n):
+            assert band[1, k, r] == (A[1, r, r - k] if r >= k else 0)
+    assert torch.equal(banded_to_dense(band), A)
+    assert torch.equal(banded_from_dense(banded_to_dense(band), p), band)
+
+
+def test_kwk_helper_matches_dense():
+    """The test helper that builds KᵀWK directly in band form agrees with the dense product."""
+    for p in BANDWIDTHS:
+        g = make_gen("kwk", p)
+        n = 12
+        kband = torch.randn(2, p + 1, n, generator=g, dtype=DTYPE) * lower_band_mask(p, n)
+        w = torch.rand(2, n, generator=g, dtype=DTYPE)
+        K = dense_lower(kband)
+        dense = K.mT @ torch.diag_embed(w) @ K
+        assert torch.allclose(banded_to_dense(kwk_band(kband, w)), dense, rtol=0, atol=1e-14)
+
+
+# ---------------------------------------------------------------------- edge cases and shapes
+@pytest.mark.parametrize("p", (0,) + BANDWIDTHS)
+def test_n_equals_one(p):
+    band = torch.zeros(3, p + 1, 1, dtype=DTYPE)
+    band[:, 0, 0] = torch.tensor([2.0, 4.0, 0.5], dtype=DTYPE)
+    b = torch.randn(3, 1, 2, generator=make_gen("n1", p), dtype=DTYPE)
+    x = solve_banded_spd(band, b)
+    assert torch.allclose(x, b / band[:, 0, 0, None, None], rtol=1e-15, atol=0)
+    assert torch.allclose(BandedCholesky(band).solve_sequential(b), x, rtol=1e-15, atol=0)
+
+
+@pytest.mark.parametrize("n", (1, 2, 3))
+def test_n_less_than_p_and_unused_corner_ignored(n):
+    p = 3
+    band, chol = problem("diagdom", p, 4, n)
+    b = torch.randn(4, n, 2, generator=make_gen("np-rhs", n), dtype=DTYPE)
+    x_ref = torch.linalg.solve(banded_to_dense(band), b)
+    assert rel_err(chol.solve(b), x_ref) < RTOL
+    assert rel_err(chol.solve_sequential(b), x_ref) < RTOL
+    junk = band + 100.0 * (1 - lower_band_mask(p, n))  # entries band[k, i<k] do not exist and must be ignored
+    assert rel_err(solve_banded_spd(junk, b), x_ref) < RTOL
+    assert torch.equal(banded_to_dense(junk), banded_to_dense(band))
+    assert torch.equal(banded_matvec(junk, b), banded_matvec(band, b))
+
+
+def test_vector_rhs_and_batch_shapes():
+    band, chol = problem("kwk", 2, 6, 33)
+    b = torch.randn(6, 33, generator=make_gen("vec"), dtype=DTYPE)
+    x = chol.solve(b)
+    assert x.shape == (6, 33)
+    assert torch.equal(x, chol.solve(b[..., None])[..., 0])
+    assert torch.equal(chol.solve_sequential(b), chol.solve_sequential(b[..., None])[..., 0])
+    assert banded_matvec(band, x).shape == (6, 33)
+    # several leading batch dims, and none
+    band4 = band.reshape(2, 3, 3, 33)
+    b4 = torch.randn(2, 3, 33, 4, generator=make_gen("b4"), dtype=DTYPE)
+    assert rel_err(solve_banded_spd(band4, b4).reshape(6, 33, 4), chol.solve(b4.reshape(6, 33, 4))) < 1e-15
+    x0 = solve_banded_spd(band[0], b[0])  # band (p+1, n), b (n,)
+    assert x0.shape == (33,) and float((x0 - x[0]).norm() / x[0].norm()) < 1e-14
+    # one factorization broadcast against a batch of right-hand sides
+    xb = banded_cholesky(band[0]).solve(b4[0, :, :, :])  # band (p+1, n), b (3, n, 4)
+    assert xb.shape == (3, 33, 4)
+    assert rel_err(xb, torch.linalg.solve(banded_to_dense(band[0]), b4[0])) < RTOL
+
+
+def test_not_spd_raises():
+    band = random_band("diagdom", 4, 20, 2, make_gen("nspd"))
+    bad = band.clone()
+    bad[2, 0, 5] = -1.0  # rows 0..4 factor fine, row 5 has a negative pivot
+    with pytest.raises(ValueError, match=r"batch index \(2,\), row 5"):
+        BandedCholesky(bad)
+    with pytest.raises(ValueError, match="not symmetric positive definite"):
+        solve_banded_spd(torch.zeros(2, 2, 7, dtype=DTYPE), torch.ones(2, 7, dtype=DTYPE))
+    indefinite = torch.tensor([[1.0, 1.0], [0.0, 2.0]], dtype=DTYPE)  # [[1, 2], [2, 1]]
+    with pytest.raises(ValueError, match=r"batch index \(\), row 1"):
+        BandedCholesky(indefinite)
+    nan = band.clone()
+    nan[1, 1, 3] = float("nan")
+    with pytest.raises(ValueError, match=r"batch index \(1,\)"):
+        BandedCholesky(nan)
+
+
+def test_bad_shapes_raise():
+    band, chol = problem("kwk", 1, 7, 64)
+    with pytest.raises(ValueError):
+        BandedCholesky(torch.ones(5, dtype=DTYPE))  # 1-D
+    with pytest.raises(ValueError):
+        BandedCholesky(torch.ones(2, 3, dtype=torch.int64))  # not floating point
+    with pytest.raises(ValueError):
+        BandedCholesky(torch.ones(3, 2, 0, dtype=DTYPE))  # n = 0
+    with pytest.raises(ValueError):
+        chol.solve(torch.ones(7, 63, 2, dtype=DTYPE))  # wrong n
+    with pytest.raises(ValueError):
+        chol.solve(torch.ones(7, 63, dtype=DTYPE))  # wrong n, vector
+    with pytest.raises(ValueError):
+        banded_matvec(band, torch.ones(7, 65, 1, dtype=DTYPE))
+    with pytest.raises(ValueError):
+        banded_from_dense(torch.ones(3, 4, dtype=DTYPE), 1)  # not square
+    with pytest.raises(ValueError):
+        banded_from_dense(torch.ones(4, 4, dtype=DTYPE), -1)
+
+
+# ---------------------------------------------------------------------- dtype / device
+@pytest.mark.parametrize("kind,p", [("kwk", 1), ("kwk", 3), ("diagdom", 2)])
+def test_float32(kind, p):
+    band, chol = problem(kind, p, 7, 64)
+    b = torch.randn(7, 64, 3, generator=make_gen("f32", kind, p), dtype=DTYPE)
+    chol32 = BandedCholesky(band.float())
+    x32 = chol32.solve(b.float())
+    assert chol32.L.dtype == torch.float32 and x32.dtype == torch.float32
+    assert chol32.solve_sequential(b.float()).dtype == torch.float32
+    assert banded_matvec(band.float(), b.float()).dtype == torch.float32
+    assert rel_err(x32.double(), chol.solve(b)) < 1e-4
+    assert rel_err(chol32.solve_sequential(b.float()).double(), chol.solve(b)) < 1e-4
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_device_follows_inputs(device):
+    band, chol = problem("kwk", 2, 7, 64)
+    b = torch.randn(7, 64, 2, generator=make_gen("dev"), dtype=DTYPE)
+    chol_d = BandedCholesky(band.to(device))
+    x = chol_d.solve(b.to(device))
+    assert x.device.type == device and chol_d.L.device.type == device
+    assert rel_err(x.cpu(), chol.solve(b)) < 1e-13
+    assert banded_matvec(band.to(device), x).device.type == device
+
+
+# ---------------------------------------------------------------------- property test
+@settings(max_examples=60, deadline=None)
+@given(
+    p=st.integers(0, 4),
+    n=st.integers(1, 40),
+    B=st.integers(1, 4),
+    R=st.integers(1, 3),
+    kind=st.sampled_from(["kwk", "diagdom"]),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_property_solve_matches_dense(p, n, B, R, kind, seed):
+    g = torch.Generator().manual_seed(seed)
+    band = random_band(kind, B, n, p, g)
+    b = torch.randn(B, n, R, generator=g, dtype=DTYPE)
+    x_ref = torch.linalg.solve(banded_to_dense(band), b)
+    chol = BandedCholesky(band)
+    assert rel_err(chol.solve(b), x_ref) < RTOL
+    assert rel_err(chol.solve_sequential(b), x_ref) < RTOL

@@ -1,0 +1,282 @@
+"""Cost terms of the demonstration-guided cost functional (paper eq. 10).
+
+Every term is a ``torch.nn.Module`` over batched joint trajectories ``traj`` (B, N, D) on
+t in [0, 1] (dt = 1/(N-1)), with fixed start ``traj[:, 0]`` and goal ``traj[:, -1]``:
+
+* ``forward(traj) -> (B,)``: the discretized cost (differentiable by autograd);
+* ``functional_gradient(traj) -> (B, N, D)``: the analytic gradient with respect to the
+  waypoints, i.e. the functional gradient of the paper times dt. Start and goal rows are 0.
+
+Weights are not part of a term: the planner multiplies them in, so a tuner can change them
+without rebuilding anything.
+
+Example::
+
+    import torch, tgo
+    robot = tgo.Robot.builtin("planar3")
+    traj = torch.zeros(1, 40, 3, dtype=torch.float64)
+    smooth = tgo.SmoothnessCost()
+    c, g = smooth(traj), smooth.functional_gradient(traj)      # (1,), (1, 40, 3)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+from torch import Tensor, nn
+
+from .robot import KinematicState, Robot
+from .scene import Scene
+from .trajectory import time_step, upsample, upsample_transpose
+
+__all__ = [
+    "TrajectoryKinematics",
+    "CostTerm",
+    "SmoothnessCost",
+    "DemonstrationCost",
+    "ObstacleCost",
+    "ManipulabilityCost",
+    "local_collision_cost",
+]
+
+SPEED_EPS = 1e-6  # m/s; keeps ‖ẋ‖ differentiable where a body point is at rest
+MANIP_EPS = 1e-12  # keeps √det(JJᵀ) differentiable at singularities
+
+
+@dataclasses.dataclass
+class TrajectoryKinematics:
+    """One FK pass over a trajectory upsampled ``subsamples`` times (waypoints included).
+
+    ``state.positions`` is (B, Nf, K, P) with Nf = (N-1)·S + 1; point 0 is the end effector,
+    points 1..U are the body spheres. Costs return task-space gradients on these samples and
+    :meth:`joint_gradient` maps them to the waypoints with one vector-Jacobian product."""
+
+    traj: Tensor  # (B, N, D)
+    subsamples: int
+    state: KinematicState | None
+
+    @classmethod
+    def compute(cls, robot: Robot | None, traj: Tensor, subsamples: int = 1, validate: bool = False) -> "TrajectoryKinematics":
+        if robot is None:
+            return cls(traj, subsamples, None)
+        fine = upsample(traj, subsamples)
+        return cls(traj, subsamples, robot.kinematics(fine, validate=validate))
+
+    @property
+    def dt(self) -> float:
+        return time_step(self.traj.shape[1])
+
+    @property
+    def ee(self) -> Tensor:
+        """End-effector positions at the waypoints, (B, N, P)."""
+        return self.state.positions[:, :: self.subsamples, 0]
+
+    @property
+    def body(self) -> Tensor:
+        """Body-point positions at every fine sample, (B, Nf, U, P)."""
+        return self.state.positions[:, :, 1:]
+
+    def joint_gradient(self, point_grads: Tensor) -> Tensor:
+        """(B, Nf, K, P) task-space gradients -> (B, N, D) waypoint gradients."""
+        return upsample_transpose(self.state.vjp(point_grads), self.subsamples)
+
+
+def _zero_ends(g: Tensor) -> Tensor:
+    g = g.clone()
+    g[:, 0] = 0
+    g[:, -1] = 0
+    return g
+
+
+class CostTerm(nn.Module):
+    """Base class. Subclasses implement :meth:`evaluate`, which the planner calls with a shared
+    :class:`TrajectoryKinematics` so all terms use one FK pass."""
+
+    name = "cost"
+    needs_kinematics = True
+
+    def __init__(self, robot: Robot | None = None, subsamples: int = 1):
+        super().__init__()
+        self.robot = robot
+        self.subsamples = subsamples
+
+    def evaluate(self, tk: TrajectoryKinematics, grad: bool = True) -> tuple[Tensor, Tensor | None, Tensor | None]:
+        """Returns cost (B,), task-space point gradients (B, Nf, K, P) or None, and joint-space
+        waypoint gradients (B, N, D) or None."""
+        raise NotImplementedError
+
+    def _kinematics(self, traj: Tensor) -> TrajectoryKinematics:
+        robot = self.robot if self.needs_kinematics else None
+        return TrajectoryKinematics.compute(robot, traj, self.subsamples, validate=True)
+
+    def forward(self, traj: Tensor) -> Tensor:
+        return self.evaluate(self._kinematics(traj), grad=False)[0]
+
+    def functional_gradient(self, traj: Tensor) -> Tensor:
+        tk = self._kinematics(traj.detach())
+        _, pg, jg = self.evaluate(tk, grad=True)
+        g = torch.zeros_like(traj)
+        if pg is not None:
+            g = g + tk.joint_gradient(pg)
+        if jg is not None:
+            g = g + jg
+        return _zero_ends(g)
+
+
+class SmoothnessCost(CostTerm):
+    """c_smooth = ½∫‖q̇‖²dt (eq. 19), discretized as ½‖Kτ + e‖²/dt (eq. 20) with the
+    first-difference matrix K over the interior waypoints and the fixed start and goal in e
+    (eqs. 21-22). Its gradient is Kᵀ(Kτ + e)/dt (eq. 23). K is never formed: differences of
+    neighbouring waypoints compute the same products."""
+
+    name = "smooth"
+    needs_kinematics = False
+
+    def __init__(self):
+        super().__init__(None, 1)
+
+    def evaluate(self, tk, grad=True):
+        traj, dt = tk.traj, tk.dt
+        vel = torch.diff(traj, dim=1)  # (B, N-1, D) = rows of Kτ + e
+        cost = 0.5 * vel.pow(2).sum((1, 2)) / dt
+        if not grad:
+            return cost, None, None
+        g = torch.zeros_like(traj)
+        g[:, 1:-1] = (vel[:, :-1] - vel[:, 1:]) / dt
+        return cost, None, g
+
+
+class DemonstrationCost(CostTerm):
+    """c_demo = ½∫ x̃ₑᵀ Σₑ⁻¹ x̃ₑ dt (eq. 12), x̃ₑ = xₑ(t) − μₑ(t); gradient Jᵀ Σₑ⁻¹ x̃ₑ (eq. 13).
+
+    ``mean`` (B, N, P) and ``precision`` (B, N, P, P) (B may be 1) come from
+    :meth:`tgo.TrajectoryDistribution.condition`."""
+
+    name = "demo"
+
+    def __init__(self, robot: Robot, mean: Tensor, precision: Tensor, subsamples: int = 1):
+        super().__init__(robot, subsamples)
+        self.mean = mean
+        self.precision = precision
+
+    def evaluate(self, tk, grad=True):
+        x = tk.ee  # (B, N, P)
+        if x.shape[1] != self.mean.shape[1]:
+            raise ValueError(f"demonstration cost: expected {self.mean.shape[1]} waypoints, got {x.shape[1]}")
+        err = x - self.mean.to(x)
+        prec = self.precision.to(x)
+        perr = (prec @ err[..., None]).squeeze(-1)  # (B, N, P)
+        cost = 0.5 * (err * perr).sum((1, 2)) * tk.dt
+        if not grad:
+            return cost, None, None
+        pg = tk.state.positions.new_zeros(tk.state.positions.shape)  # (B, Nf, K, P)
+        pg[:, :: tk.subsamples, 0] = perr * tk.dt
+        return cost, pg, None
+
+
+def local_collision_cost(d: Tensor, margin: Tensor) -> tuple[Tensor, Tensor]:
+    """Eq. 16 with its third case corrected to be continuous (as in CHOMP):
+
+    c = 0 for d > m;  (d − m)²/(2m) for 0 < d ≤ m;  −d + m/2 for d ≤ 0.
+    Returns c and dc/dd."""
+    m = margin
+    inside = d <= 0
+    near = (d > 0) & (d <= m)
+    c = torch.where(inside, -d + 0.5 * m, torch.where(near, (d - m).pow(2) / (2 * m), torch.zeros_like(d)))
+    dc = torch.where(inside, -torch.ones_like(d), torch.where(near, (d - m) / m, torch.zeros_like(d)))
+    return c, dc
+
+
+class ObstacleCost(CostTerm):
+    """c_obs = ½∫∫ c(x_u(t)) ‖ẋ_u(t)‖ du dt (eq. 15) over every body sphere u, with the local
+    cost of eq. 16 (third case corrected, see :func:`local_collision_cost`) and d the signed
+    distance from the sphere's surface (the sphere radius is subtracted).
+
+    The cost is evaluated on the trajectory upsampled ``subsamples`` times, so obstacles are
+    seen between waypoints as well. ``margin`` is a float or a tensor (B, N, U) of per-waypoint,
+    per-body-point margins (the paper's ε·σ_u^max(t), floored by a minimum margin); it is
+    interpolated to the fine samples. The analytic gradient is eq. 17-18 (CHOMP's workspace
+    functional gradient) at every fine sample, with ẋ and ẍ from central differences, mapped
+    to the waypoints through Jᵀ and the upsampling's adjoint."""
+
+    name = "obs"
+
+    def __init__(self, robot: Robot, scene: Scene, margin: Tensor | float, subsamples: int = 4):
+        super().__init__(robot, subsamples)
+        if scene.dim != robot.task_dim:
+            raise ValueError(f"obstacle cost: scene is {scene.dim}-D but robot '{robot.name}' works in {robot.task_dim}-D")
+        self.scene = scene
+        self.margin = margin
+
+    def _margin(self, like: Tensor, num_waypoints: int) -> Tensor:
+        m = self.margin
+        if not isinstance(m, Tensor):
+            return like.new_full((1, 1, 1), float(m))
+        m = m.to(like)
+        if m.ndim == 3 and m.shape[1] == num_waypoints:
+            m = upsample(m, self.subsamples) if self.subsamples > 1 else m
+        return m.clamp_min(1e-6)
+
+    def evaluate(self, tk, grad=True):
+        x = tk.body  # (B, Nf, U, P)
+        B, Nf = x.shape[:2]
+        h = tk.dt / tk.subsamples
+        m = self._margin(x, tk.traj.shape[1])
+        sd, sd_grad = self.scene.signed_distance(x)  # (B', Nf, U), (B', Nf, U, P)
+        d = sd - self.robot.radii(x)
+        c, dc = local_collision_cost(d, m)
+        vel = torch.empty_like(x)
+        vel[:, 1:-1] = (x[:, 2:] - x[:, :-2]) / (2 * h)
+        vel[:, 0] = (x[:, 1] - x[:, 0]) / h
+        vel[:, -1] = (x[:, -1] - x[:, -2]) / h
+        speed = torch.sqrt(vel.pow(2).sum(-1) + SPEED_EPS**2)  # (B, Nf, U)
+        cost = 0.5 * (c * speed).sum((1, 2)) * h
+        if not grad:
+            return cost, None, None
+        acc = torch.zeros_like(x)
+        acc[:, 1:-1] = (x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2]) / h**2
+        vhat = vel / speed[..., None]
+
+        def perp(v):  # (I − v̂v̂ᵀ) v
+            return v - vhat * (vhat * v).sum(-1, keepdim=True)
+
+        grad_c = dc[..., None] * sd_grad
+        kappa = perp(acc) / speed[..., None].pow(2)
+        g = 0.5 * h * speed[..., None] * (perp(grad_c) - c[..., None] * kappa)  # (B, Nf, U, P)
+        pg = torch.cat([torch.zeros_like(g[:, :, :1]), g], 2)  # end effector gets no obstacle gradient here
+        return cost, pg.expand(max(B, g.shape[0]), *pg.shape[1:]), None
+
+
+class ManipulabilityCost(CostTerm):
+    """c_man = −∫ √det(J Jᵀ) dt (eq. 24, with JJᵀ instead of the paper's JᵀJ, which is
+    singular for a redundant arm). Its gradient comes from autograd and is projected onto the
+    null space of the end-effector Jacobian, (I − J⁺J)∇c (eq. 25), so it does not move the
+    end effector to first order."""
+
+    name = "man"
+
+    def __init__(self, robot: Robot):
+        super().__init__(robot, 1)
+
+    def _cost(self, traj: Tensor) -> tuple[Tensor, Tensor]:
+        st = self.robot.kinematics(traj, validate=False)
+        J = st.jacobians()[..., 0, :, :]  # (B, N, P, D)
+        man = torch.sqrt(torch.linalg.det(J @ J.transpose(-1, -2)).clamp_min(0) + MANIP_EPS)
+        return -man.sum(1) * time_step(traj.shape[1]), J
+
+    def forward(self, traj):
+        return self._cost(traj)[0]
+
+    def evaluate(self, tk, grad=True):
+        if not grad:
+            with torch.no_grad():
+                return self._cost(tk.traj)[0], None, None
+        with torch.enable_grad():
+            q = tk.traj.detach().requires_grad_(True)
+            cost, J = self._cost(q)
+            (g,) = torch.autograd.grad(cost.sum(), q)
+        J = J.detach()
+        null = torch.eye(J.shape[-1], dtype=J.dtype, device=J.device) - torch.linalg.pinv(J) @ J  # (B, N, D, D)
+        g = (null @ g[..., None]).squeeze(-1)
+        return cost.detach(), None, _zero_ends(g)

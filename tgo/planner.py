@@ -1,0 +1,445 @@
+"""The covariant trajectory optimizer (paper Sec. III-C) and its CHOMP baseline.
+
+The update is eq. 30, τ ← τ − η M⁻¹ ∇C, with the metric M = KᵀWK (eq. 28, W from eq. 29)
+for tgo and M = KᵀK for CHOMP. M is banded (tridiagonal) and is factored once per problem
+with a batched banded Cholesky; every iteration reuses the factor.
+
+Example::
+
+    import torch, tgo
+    robot = tgo.Robot.builtin("planar3")
+    demos = tgo.Demonstrations.load(tgo.data_path("planar_demos.npz")).align().resample(60)
+    guide = tgo.TrajectoryDistribution(robot, demos).condition()
+    scene = tgo.Scene.spheres(torch.tensor([[0.9, 0.6]]), torch.tensor([0.1]))
+    result = tgo.Planner(robot, tgo.PlannerConfig(method="tgo")).plan(guide.mean_q, scene, guide)
+    result.trajectory, result.collision_free, result.cost
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from typing import Sequence
+
+import torch
+from torch import Tensor
+
+from .banded import BandedCholesky
+from .costs import (
+    CostTerm,
+    DemonstrationCost,
+    ManipulabilityCost,
+    ObstacleCost,
+    SmoothnessCost,
+    TrajectoryKinematics,
+    _zero_ends,
+)
+from .robot import Robot
+from .scene import Scene
+from .trajectory import time_step, upsample
+
+__all__ = [
+    "Method",
+    "GradientSource",
+    "MarginStat",
+    "Weights",
+    "PlannerConfig",
+    "PlanResult",
+    "Planner",
+    "metric_weights",
+    "collision_check",
+    "TERM_NAMES",
+]
+
+TERM_NAMES = ("smooth", "obs", "demo", "man")
+
+
+class _Choice(str, enum.Enum):
+    @classmethod
+    def resolve(cls, value):
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(str(value).lower())
+        except ValueError:
+            raise ValueError(f"{cls.__name__}: unknown value '{value}', expected one of {[m.value for m in cls]}") from None
+
+
+class Method(_Choice):
+    TGO = "tgo"  # the paper's method: M = KᵀWK, demonstration term, variance-scaled margins
+    CHOMP = "chomp"  # baseline: M = KᵀK, no demonstration or manipulability term, constant margin
+
+
+class GradientSource(_Choice):
+    ANALYTIC = "analytic"  # functional gradients (eqs. 13, 17, 23, 25)
+    AUTOGRAD = "autograd"  # autograd of the discretized costs (manipulability still projected)
+
+
+class MarginStat(_Choice):
+    VARIANCE = "variance"  # margin = ε·σ_u^max(t), σ^max the largest covariance diagonal (as eq. 16 reads)
+    STD = "std"  # margin = ε·sqrt(σ_u^max(t)), a length
+
+
+@dataclasses.dataclass
+class Weights:
+    """θ = [λ_smooth, λ_obs, λ_demo, λ_man] of eq. 10."""
+
+    smooth: float = 1.0
+    obs: float = 1.0
+    demo: float = 1.0
+    man: float = 0.0
+
+    def as_tensor(self, like: Tensor) -> Tensor:
+        return like.new_tensor([self.smooth, self.obs, self.demo, self.man])
+
+    @classmethod
+    def from_sequence(cls, values: Sequence[float]) -> "Weights":
+        values = list(values)
+        if len(values) != 4:
+            raise ValueError(f"weights: expected 4 values [smooth, obs, demo, man], got {len(values)}")
+        return cls(*map(float, values))
+
+
+@dataclasses.dataclass
+class PlannerConfig:
+    """Settings of one planner. Lengths in metres, time normalized to [0, 1].
+
+    margin_scale: ε of eq. 16 (tgo); min_margin: floor of every tgo margin (m);
+    chomp_margin: CHOMP's constant margin (m); k_w1, k_w2: eq. 29; metric_normalize divides
+    σ_e^max(t) by its maximum over the trajectory before eq. 29, and metric_floor bounds
+    W/k_w1 from below, so W never underflows; step_size: initial η of eq. 30, adapted per
+    problem by a backtracking (Armijo) line search along the covariant direction;
+    subsamples: obstacle-cost samples per segment; check_resolution: samples per segment of
+    the dense collision check; limit_iterations: covariant joint-limit corrections per step."""
+
+    method: str = "tgo"
+    weights: Weights = dataclasses.field(default_factory=Weights)
+    margin_scale: float = 1.0
+    margin_stat: str = "variance"
+    min_margin: float = 0.03
+    chomp_margin: float = 0.05
+    k_w1: float = 1.0
+    k_w2: float = 3.0
+    metric_normalize: bool = True
+    metric_floor: float = 0.01
+    iterations: int = 200
+    step_size: float = 1.0
+    max_step_size: float = 1.0
+    step_growth: float = 2.0
+    backtrack: float = 0.5
+    max_backtracks: int = 12
+    armijo: float = 1e-4
+    tolerance: float = 1e-6
+    subsamples: int = 4
+    check_resolution: int = 10
+    gradient: str = "analytic"
+    limit_iterations: int = 10
+
+    def __post_init__(self):
+        self.method = Method.resolve(self.method)
+        self.margin_stat = MarginStat.resolve(self.margin_stat)
+        self.gradient = GradientSource.resolve(self.gradient)
+        if isinstance(self.weights, (list, tuple)):
+            self.weights = Weights.from_sequence(self.weights)
+        elif isinstance(self.weights, dict):
+            self.weights = Weights(**self.weights)
+        positive = ("min_margin", "chomp_margin", "k_w1", "step_size", "max_step_size")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"planner config: expected {name} > 0, got {getattr(self, name)}")
+        for name in ("margin_scale", "k_w2", "tolerance", "armijo"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"planner config: expected {name} >= 0, got {getattr(self, name)}")
+        if not 0 < self.metric_floor <= 1:
+            raise ValueError(f"planner config: expected 0 < metric_floor <= 1, got {self.metric_floor}")
+        if not 0 < self.backtrack < 1:
+            raise ValueError(f"planner config: expected 0 < backtrack < 1, got {self.backtrack}")
+        for name in ("iterations", "subsamples", "check_resolution", "max_backtracks"):
+            if int(getattr(self, name)) < (0 if name == "iterations" else 1):
+                raise ValueError(f"planner config: expected {name} >= 1, got {getattr(self, name)}")
+
+
+@dataclasses.dataclass
+class PlanResult:
+    """Batched planner output. Histories are (B, T+1) with T = max iterations used; a problem
+    that stopped earlier repeats its last value."""
+
+    trajectory: Tensor  # (B, N, D)
+    initial: Tensor  # (B, N, D)
+    cost: Tensor  # (B, T+1) weighted total
+    costs: dict[str, Tensor]  # term name -> (B, T+1), unweighted
+    iterations: Tensor  # (B,) iterations used
+    converged: Tensor  # (B,) stopped before the iteration budget
+    collision_free: Tensor  # (B,) by the dense check
+    min_clearance: Tensor  # (B,) metres, dense check (negative = penetration)
+    within_limits: Tensor  # (B,)
+    method: str = "tgo"
+
+    def __getitem__(self, b: int) -> "PlanResult":
+        pick = lambda t: t[b : b + 1]
+        return PlanResult(
+            pick(self.trajectory), pick(self.initial), pick(self.cost), {k: pick(v) for k, v in self.costs.items()},
+            pick(self.iterations), pick(self.converged), pick(self.collision_free), pick(self.min_clearance),
+            pick(self.within_limits), self.method,
+        )
+
+
+def metric_weights(var_max_ee: Tensor, k_w1: float, k_w2: float, normalize: bool = True, floor: float = 0.01) -> Tensor:
+    """Eq. 29, W_tt = k_w1·exp(−k_w2·σ_e^max(t)), per waypoint (B, N).
+
+    With ``normalize`` σ is divided by its maximum over the trajectory, so k_w2 is unit-free
+    and W spans [k_w1·e^(−k_w2), k_w1]; W is floored at k_w1·floor either way so the metric
+    never turns singular."""
+    s = var_max_ee
+    if normalize:
+        s = s / s.amax(dim=1, keepdim=True).clamp_min(1e-300)
+    return (k_w1 * torch.exp(-k_w2 * s)).clamp_min(k_w1 * floor)
+
+
+def metric_band(w_point: Tensor, num_waypoints: int) -> Tensor:
+    """Band storage (B, 2, N-2) of M = KᵀWK/dt over the interior waypoints; the segment
+    weights are the means of the per-waypoint W (B, N) at the segment's two ends."""
+    dt = time_step(num_waypoints)
+    w = 0.5 * (w_point[:, 1:] + w_point[:, :-1])  # (B, N-1) one weight per difference row of K
+    band = w.new_zeros(w.shape[0], 2, num_waypoints - 2)
+    band[:, 0] = (w[:, :-1] + w[:, 1:]) / dt
+    band[:, 1, 1:] = -w[:, 1:-1] / dt
+    return band
+
+
+def collision_check(robot: Robot, scene: Scene, traj: Tensor, resolution: int = 10) -> tuple[Tensor, Tensor]:
+    """Dense check: body spheres at ``resolution`` samples per segment of the joint-space
+    linear interpolation. Returns (collision_free (B,), min_clearance (B,) in metres)."""
+    with torch.no_grad():
+        fine = upsample(traj, resolution)
+        x = robot.kinematics(fine, validate=False).positions[:, :, 1:]  # (B, Nf, U, P)
+        d, _ = scene.signed_distance(x)
+        clearance = (d - robot.radii(x)).flatten(1).amin(1)
+    return clearance > 0, clearance
+
+
+class Planner:
+    """tgo or CHOMP, by ``config.method``, on one robot. :meth:`plan` takes a batch."""
+
+    def __init__(self, robot: Robot, config: PlannerConfig | None = None):
+        self.robot = robot
+        self.config = config or PlannerConfig()
+
+    # ------------------------------------------------------------------ problem set-up
+    def _check_inputs(self, init: Tensor, guide) -> None:
+        r = self.robot
+        if not isinstance(init, Tensor) or init.ndim != 3 or init.shape[-1] != r.dof:
+            shape = tuple(init.shape) if isinstance(init, Tensor) else type(init).__name__
+            raise ValueError(f"initial trajectory: expected (B, N, {r.dof}) for robot '{r.name}', got {shape}")
+        if init.shape[1] < 3:
+            raise ValueError(f"initial trajectory: expected N >= 3 waypoints, got {init.shape[1]}")
+        if not torch.isfinite(init).all():
+            raise ValueError("initial trajectory: expected finite values, got NaN or inf")
+        for name, q in (("start", init[:, 0]), ("goal", init[:, -1])):
+            ok = r.within_limits(q, tol=1e-9)
+            if not ok.all():
+                b = int((~ok).nonzero()[0])
+                lo, hi = r.limits(q)
+                raise ValueError(
+                    f"{name}: expected joint values within limits [{lo.tolist()}, {hi.tolist()}], "
+                    f"got {q[b].tolist()} (problem {b})"
+                )
+        if guide is not None and guide.mean_ee.shape[1] != init.shape[1]:
+            raise ValueError(
+                f"guide: expected a distribution over {init.shape[1]} waypoints, got {guide.mean_ee.shape[1]}; "
+                "resample the demonstrations to the trajectory's length"
+            )
+        if self.config.method is Method.TGO and guide is None:
+            return
+
+    def _margins(self, guide, like: Tensor) -> Tensor | float:
+        cfg = self.config
+        if cfg.method is Method.CHOMP or guide is None:
+            return cfg.chomp_margin if cfg.method is Method.CHOMP else cfg.min_margin
+        var = guide.var_max_body.to(like)  # (B, N, U)
+        stat = var if cfg.margin_stat is MarginStat.VARIANCE else var.clamp_min(0).sqrt()
+        return (cfg.margin_scale * stat).clamp_min(cfg.min_margin)
+
+    def _weights(self, weights, B: int, like: Tensor) -> Tensor:
+        if weights is None:
+            weights = self.config.weights
+        if isinstance(weights, Weights):
+            w = weights.as_tensor(like)[None].expand(B, 4)
+        else:
+            w = torch.as_tensor(weights, dtype=like.dtype, device=like.device)
+            if w.ndim == 1:
+                w = w[None]
+            if w.shape[-1] != 4 or w.shape[0] not in (1, B):
+                raise ValueError(f"weights: expected (4,) or ({B}, 4) [smooth, obs, demo, man], got {tuple(w.shape)}")
+            w = w.expand(B, 4)
+        if not torch.isfinite(w).all() or (w < 0).any():
+            raise ValueError(f"weights: expected finite non-negative values, got {w.tolist()}")
+        if self.config.method is Method.CHOMP:
+            w = w * w.new_tensor([1.0, 1.0, 0.0, 0.0])
+        return w
+
+    def build_terms(self, scene: Scene, guide, like: Tensor) -> list[CostTerm | None]:
+        """The four cost terms in :data:`TERM_NAMES` order (None where a term does not apply)."""
+        r, cfg = self.robot, self.config
+        demo = None
+        if guide is not None and cfg.method is Method.TGO:
+            demo = DemonstrationCost(r, guide.mean_ee.to(like), guide.prec_ee.to(like), cfg.subsamples)
+        obs = ObstacleCost(r, scene.to(device=like.device, dtype=like.dtype), self._margins(guide, like), cfg.subsamples)
+        man = ManipulabilityCost(r) if cfg.method is Method.TGO else None
+        return [SmoothnessCost(), obs, demo, man]
+
+    def metric(self, guide, B: int, N: int, like: Tensor) -> BandedCholesky:
+        """Factor of M over the interior waypoints: KᵀWK/dt (tgo) or KᵀK/dt (CHOMP)."""
+        cfg = self.config
+        if cfg.method is Method.TGO and guide is not None:
+            w = metric_weights(guide.var_max_ee.to(like), cfg.k_w1, cfg.k_w2, cfg.metric_normalize, cfg.metric_floor)
+            w = w.expand(B, N)
+        else:
+            w = like.new_ones(B, N)
+        return BandedCholesky(metric_band(w, N))
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self, traj: Tensor, terms, weights: Tensor, grad: bool = True):
+        """Weighted total (B,), unweighted terms (B, 4) and the gradient (B, N, D) (rows 0 and
+        N-1 zero) of the cost at ``traj``, from one FK pass."""
+        use_autograd = grad and self.config.gradient is GradientSource.AUTOGRAD
+        active = [(i, t) for i, t in enumerate(terms) if t is not None and bool((weights[:, i] > 0).any())]
+        need_kin = any(t.needs_kinematics and not isinstance(t, ManipulabilityCost) for _, t in active)
+        with torch.enable_grad() if use_autograd else torch.no_grad():
+            q = traj.detach().requires_grad_(use_autograd)
+            tk = TrajectoryKinematics.compute(self.robot if need_kin else None, q, self.config.subsamples)
+            values = traj.new_zeros(traj.shape[0], 4)
+            pg = None
+            jg = torch.zeros_like(traj)
+            autograd_total = 0.0
+            for i, term in active:
+                lam = weights[:, i]
+                exact_grad = grad and not use_autograd
+                if isinstance(term, ManipulabilityCost):
+                    c, _, g = term.evaluate(tk, grad=grad)
+                    if grad:
+                        jg = jg + lam[:, None, None] * g
+                else:
+                    c, p, g = term.evaluate(tk, grad=exact_grad)
+                    if use_autograd:
+                        autograd_total = autograd_total + (lam * c).sum()
+                    if p is not None:
+                        contrib = lam[:, None, None, None] * p
+                        pg = contrib if pg is None else pg + contrib
+                    if g is not None:
+                        jg = jg + lam[:, None, None] * g
+                values[:, i] = c.detach()
+            if use_autograd and torch.is_tensor(autograd_total):
+                (ga,) = torch.autograd.grad(autograd_total, q)
+                jg = jg + ga
+        total = (values * weights).sum(1)
+        if not grad:
+            return total, values, None
+        g = jg if pg is None else jg + tk.joint_gradient(pg)
+        return total, values, _zero_ends(g)
+
+    def _project_limits(self, traj: Tensor, chol: BandedCholesky) -> Tensor:
+        """CHOMP's covariant joint-limit correction: for every joint column, the violation
+        vector v is smoothed through M⁻¹ and scaled to undo the largest violation exactly;
+        repeated ``limit_iterations`` times, then a final clamp removes round-off residue."""
+        lo, hi = self.robot.limits(traj)
+        traj = traj.clone()
+        inner = traj[:, 1:-1]
+        for _ in range(self.config.limit_iterations):
+            v = torch.maximum(torch.minimum(inner, hi), lo) - inner  # (B, n, D)
+            if not bool(v.any()):
+                break
+            vt = chol.solve(v)
+            k = v.abs().argmax(1, keepdim=True)  # (B, 1, D)
+            vk = torch.gather(v, 1, k)
+            vtk = torch.gather(vt, 1, k)
+            scale = torch.where(vtk.abs() > 0, vk / torch.where(vtk == 0, torch.ones_like(vtk), vtk), torch.zeros_like(vk))
+            inner = inner + scale.clamp_min(0) * vt
+        traj[:, 1:-1] = torch.maximum(torch.minimum(inner, hi), lo)
+        return traj
+
+    # ------------------------------------------------------------------ the optimizer
+    def plan(self, init: Tensor, scene: Scene, guide=None, weights=None) -> PlanResult:
+        """Optimize a batch of trajectories.
+
+        init (B, N, D): initial trajectories; rows 0 and N-1 are the fixed start and goal.
+        scene: obstacles, batch B or 1. guide: a :class:`tgo.ConditionalDistribution` over the
+        same N waypoints, batch B or 1 (required for the demonstration term and the tgo metric).
+        weights: :class:`Weights`, (4,) or (B, 4)."""
+        cfg = self.config
+        self._check_inputs(init, guide)
+        B, N, _ = init.shape
+        like = init
+        if scene.batch_size not in (1, B):
+            raise ValueError(f"scene: expected a batch of 1 or {B} scenes, got {scene.batch_size}")
+        if scene.dim != self.robot.task_dim:
+            raise ValueError(f"scene: expected {self.robot.task_dim}-D obstacles for robot '{self.robot.name}', got {scene.dim}-D")
+        if guide is not None and guide.mean_ee.shape[0] not in (1, B):
+            raise ValueError(f"guide: expected a batch of 1 or {B} distributions, got {guide.mean_ee.shape[0]}")
+        lam = self._weights(weights, B, like)
+        terms = self.build_terms(scene, guide, like)
+        chol = self.metric(guide, B, N, like)
+
+        # Steps of one iteration:
+        #   1. covariant direction  d = M⁻¹ ∇C  (banded Cholesky, factored once above)
+        #   2. backtracking line search on η: τ' = τ − η d, joint limits corrected covariantly,
+        #      accepted when C(τ') ≤ C(τ) − c·η·∇Cᵀd (Armijo); η grows again after a success
+        #   3. stop a problem when its relative decrease falls below the tolerance, or no step
+        #      of the line search decreases its cost
+        traj = self._project_limits(init, chol)
+        C, vals, g = self.evaluate(traj, terms, lam)
+        if not torch.isfinite(C).all():
+            raise ValueError("initial trajectory: the cost is not finite; check the guide distribution and the scene")
+        eta = like.new_full((B,), cfg.step_size)
+        active = torch.ones(B, dtype=torch.bool, device=like.device)
+        iters = torch.zeros(B, dtype=torch.long, device=like.device)
+        hist_total, hist_terms = [C], [vals]
+        for _ in range(cfg.iterations):
+            d = chol.solve(g[:, 1:-1])  # (B, n, D)
+            slope = (g[:, 1:-1] * d).sum((1, 2))  # (B,) ≥ 0
+            pending = active.clone()
+            new = (traj, C, vals, g)
+            trial = eta.clone()
+            for _ in range(cfg.max_backtracks):
+                cand = traj.clone()
+                cand[:, 1:-1] = traj[:, 1:-1] - trial[:, None, None] * d
+                cand = self._project_limits(cand, chol)
+                Cc, vc, gc = self.evaluate(cand, terms, lam)
+                ok = pending & torch.isfinite(Cc) & (Cc <= C - cfg.armijo * trial * slope)
+                new = (
+                    torch.where(ok[:, None, None], cand, new[0]),
+                    torch.where(ok, Cc, new[1]),
+                    torch.where(ok[:, None], vc, new[2]),
+                    torch.where(ok[:, None, None], gc, new[3]),
+                )
+                pending = pending & ~ok
+                if not bool(pending.any()):
+                    break
+                trial = torch.where(pending, trial * cfg.backtrack, trial)
+            stepped = active & ~pending
+            rel = (C - new[1]) / C.abs().clamp_min(1e-12)
+            done = active & (pending | (rel < cfg.tolerance))
+            eta = torch.where(stepped, (trial * cfg.step_growth).clamp_max(cfg.max_step_size), eta)
+            iters = iters + stepped.long()
+            traj, C, vals, g = new
+            hist_total.append(C)
+            hist_terms.append(vals)
+            active = active & ~done
+            if not bool(active.any()):
+                break
+
+        free, clearance = collision_check(self.robot, scene.to(device=like.device, dtype=like.dtype), traj, cfg.check_resolution)
+        terms_hist = torch.stack(hist_terms, 1)  # (B, T+1, 4)
+        return PlanResult(
+            trajectory=traj,
+            initial=init,
+            cost=torch.stack(hist_total, 1),
+            costs={name: terms_hist[..., i] for i, name in enumerate(TERM_NAMES)},
+            iterations=iters,
+            converged=~active,
+            collision_free=free,
+            min_clearance=clearance,
+            within_limits=self.robot.within_limits(traj).all(-1),
+            method=cfg.method.value,
+        )
