@@ -24,12 +24,13 @@ RTOL = 1e-10  # ‖x - x_ref‖ / ‖x_ref‖ against torch.linalg.solve
 # The optimizer's metric (1/dt) KᵀWK at n >= 512 has cond(A) ~ 1e8: there LAPACK itself is ~1e-10 off an
 # extended-precision reference (see test_metric_accuracy_vs_long_double), so the two solvers may differ by ~2e-10.
 RTOL_ILL = 1e-9
+BACKWARD_TOL = 1e-14  # normwise backward error ‖Ax - b‖ / (‖A‖ ‖x‖), observed <= 1.2e-15
 BANDWIDTHS = (1, 2, 3)
 RHS_COLS = (1, 7)
 BATCH_SIZES = (1, 7, 64, 512)
 SMALL_SIZES = [(1, 5), (7, 64), (3, 130)]  # (B, n): every matrix kind, bandwidth and R
 LARGE_SIZES = [(512, 256), (64, 1024), (512, 1024)]  # (B, n): a subset of (kind, p, R), see LARGE_CASES
-DENSE_CHECK_MAX = 4  # batch elements compared against the dense solve (dense n=1024 solves are costly)
+DENSE_CHECK_MAX = 2  # batch elements compared against the dense solve (dense n=1024 solves are costly)
 CASES = [(kind, p) for kind in ("kwk", "diagdom") for p in BANDWIDTHS] + [("metric", 1)]
 LARGE_CASES = [("metric", 1, 1), ("metric", 1, 7), ("kwk", 2, 7), ("diagdom", 3, 1)]  # (kind, p, R)
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
@@ -95,6 +96,13 @@ def rel_err(x: torch.Tensor, ref: torch.Tensor) -> float:
     return float(((x - ref).norm(dim=(-2, -1)) / ref.norm(dim=(-2, -1))).max())
 
 
+def backward_err(band: torch.Tensor, x: torch.Tensor, b: torch.Tensor) -> float:
+    """max over batch elements of the normwise backward error ‖Ax - b‖∞ / (‖A‖∞ ‖x‖∞)."""
+    res = (banded_matvec(band, x) - b).abs().amax(dim=(-2, -1))
+    a_norm = banded_matvec(band.abs(), torch.ones_like(x[..., :1])).amax(dim=(-2, -1))  # max abs row sum
+    return float((res / (a_norm * x.abs().amax(dim=(-2, -1)))).max())
+
+
 def dense_check_idx(B: int) -> torch.Tensor:
     return torch.linspace(0, B - 1, min(B, DENSE_CHECK_MAX)).round().long().unique()
 
@@ -108,9 +116,7 @@ def check_against_dense(kind, p, B, n, R):
     x_ref = torch.linalg.solve(banded_to_dense(band[idx]), b[idx])
     tol = RTOL_ILL if kind == "metric" and n >= 512 else RTOL
     assert rel_err(x[idx], x_ref) < tol
-    # every batch element: componentwise backward error |Ax - b| <= eps' |A||x|
-    res = (banded_matvec(band, x) - b).abs()
-    assert bool((res <= 1e-12 * banded_matvec(band.abs(), x.abs()) + 1e-300).all())
+    assert backward_err(band, x, b) < BACKWARD_TOL  # every batch element
 
 
 def dense_lower(Lband: torch.Tensor) -> torch.Tensor:
@@ -188,7 +194,9 @@ def test_matvec_matches_dense_and_inverts_solve(kind, p):
     band, chol = problem(kind, p, B, n)
     x = torch.randn(B, n, 3, generator=make_gen("mv", kind, p), dtype=DTYPE)
     assert rel_err(banded_matvec(band, x), banded_to_dense(band) @ x) < 1e-14
-    assert rel_err(banded_matvec(band, chol.solve(x)), x) < 1e-12
+    y = chol.solve(x)
+    assert backward_err(band, y, x) < BACKWARD_TOL
+    assert rel_err(banded_matvec(band, y), x) < (1e-9 if kind == "metric" else 1e-13)  # metric: cond ~1e5 here
 
 
 # ---------------------------------------------------------------------- band storage

@@ -1,0 +1,66 @@
+"""tgo: demonstration-guided covariant trajectory optimization (Osa et al., RA-L 2017).
+
+Example::
+
+    import torch, tgo
+    robot = tgo.Robot.builtin("planar3")
+    demos = tgo.Demonstrations.load(tgo.data_path("planar_demos.npz")).align().resample(60)
+    guide = tgo.TrajectoryDistribution(robot, demos).condition()
+    scene = tgo.Scene.spheres(torch.tensor([[0.9, 0.6]], dtype=torch.float64), torch.tensor([0.1], dtype=torch.float64))
+    result = tgo.Planner(robot, tgo.PlannerConfig(method="tgo")).plan(guide.mean_q, scene, guide)
+"""
+
+from importlib import resources as _resources
+from pathlib import Path as _Path
+
+from .banded import BandedCholesky, banded_from_dense, banded_to_dense, solve_banded_spd
+from .costs import CostTerm, DemonstrationCost, ManipulabilityCost, ObstacleCost, SmoothnessCost
+from .demos import Demonstrations
+from .distribution import ConditionalDistribution, TrajectoryDistribution
+from .planner import (
+    GradientSource,
+    Method,
+    PlanResult,
+    Planner,
+    PlannerConfig,
+    Weights,
+    collision_check,
+    metric_weights,
+)
+from .robot import BodySpheres, Robot
+from .scene import Scene
+
+__version__ = "0.1.0"
+
+
+def data_path(name: str) -> _Path:
+    """Path of a data file shipped in ``tgo/data`` (e.g. ``"planar_demos.npz"``)."""
+    return _Path(str(_resources.files("tgo") / "data" / name))
+
+
+__all__ = [
+    "BandedCholesky",
+    "BodySpheres",
+    "ConditionalDistribution",
+    "CostTerm",
+    "DemonstrationCost",
+    "Demonstrations",
+    "GradientSource",
+    "ManipulabilityCost",
+    "Method",
+    "ObstacleCost",
+    "PlanResult",
+    "Planner",
+    "PlannerConfig",
+    "Robot",
+    "Scene",
+    "SmoothnessCost",
+    "TrajectoryDistribution",
+    "Weights",
+    "banded_from_dense",
+    "banded_to_dense",
+    "collision_check",
+    "data_path",
+    "metric_weights",
+    "solve_banded_spd",
+]

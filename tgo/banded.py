@@ -119,24 +119,24 @@ def _scan_solve(d: Tensor, a: Tensor, b: Tensor) -> Tensor:
     p, n = a.shape[-2:]
     R = b.shape[-1]
     batch = torch.broadcast_shapes(d.shape[:-1], b.shape[:-2])
-    c0 = b / d[..., :, None]  # (..., n, R)
+    c0 = (b / d[..., :, None]).movedim(-2, 0)  # (n, ..., R); the sequence dim leads so its slices are contiguous
     if p == 0:
-        return c0.expand(*batch, n, R).clone()
-    Q = c0.new_zeros(*batch, n, p, R)  # (..., n, p, R): partial sums, Q_i = s_i once complete
+        return c0.expand(n, *batch, R).movedim(0, -2).contiguous()
+    Q = c0.new_zeros(n, *batch, p, R)  # (n, ..., p, R): partial sums, Q_i = s_i once complete
     Q[..., 0, :] = c0
-    M = d.new_zeros(*d.shape[:-1], n, p, p)  # (..., n, p, p)
-    M[..., 0, :] = -(a / d[..., None, :]).transpose(-1, -2)
+    M = d.new_zeros(n, *d.shape[:-1], p, p)  # (n, ..., p, p)
+    M[..., 0, :] = -(a / d[..., None, :]).movedim(-1, 0)
     M[..., 1:, :-1] = torch.eye(p - 1, dtype=d.dtype, device=d.device)
+    mm = torch.mul if p == 1 else torch.matmul  # 1x1 matrices: plain (broadcast) product is faster
     # Hillis–Steele: after the step with shift k, elements i < 2k are complete, so only the tail
     # M[i >= k] is kept (Mt[j] = M[k + j]) and only Q[i >= k] is updated.
-    mm = torch.mul if p == 1 else torch.matmul  # 1x1 matrices: plain (broadcast) product is faster
-    Mt, k = M[..., 1:, :, :], 1  # (..., n-k, p, p)
+    Mt, k = M[1:], 1  # (n-k, ..., p, p)
     while k < n:
-        Q[..., k:, :, :] += mm(Mt, Q[..., :-k, :, :])  # (..., n-k, p, R)
+        Q[k:] += mm(Mt, Q[:-k])  # (n-k, ..., p, R)
         if 2 * k < n:
-            Mt = mm(Mt[..., k:, :, :], Mt[..., : n - 2 * k, :, :])  # (..., n-2k, p, p): indices >= 2k
+            Mt = mm(Mt[k:], Mt[: n - 2 * k])  # (n-2k, ..., p, p): indices >= 2k
         k *= 2
-    return Q[..., 0, :]  # (..., n, R)
+    return Q[..., 0, :].movedim(0, -2)  # (..., n, R)
 
 
 def _seq_solve(d: Tensor, a: Tensor, b: Tensor) -> Tensor:

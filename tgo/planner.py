@@ -42,7 +42,7 @@ from .trajectory import time_step, upsample
 __all__ = [
     "Method",
     "GradientSource",
-    "MarginStat",
+    "SigmaStat",
     "Weights",
     "PlannerConfig",
     "PlanResult",
@@ -76,9 +76,11 @@ class GradientSource(_Choice):
     AUTOGRAD = "autograd"  # autograd of the discretized costs (manipulability still projected)
 
 
-class MarginStat(_Choice):
-    VARIANCE = "variance"  # margin = ε·σ_u^max(t), σ^max the largest covariance diagonal (as eq. 16 reads)
-    STD = "std"  # margin = ε·sqrt(σ_u^max(t)), a length
+class SigmaStat(_Choice):
+    """How σ^max(t) of eqs. 16 and 29 is read from a covariance Σ(t)."""
+
+    STD = "std"  # sqrt of the largest diagonal element: a length, so ε·σ is a margin in metres
+    VARIANCE = "variance"  # the largest diagonal element itself (m²), the literal reading of the paper
 
 
 @dataclasses.dataclass
@@ -105,6 +107,7 @@ class Weights:
 class PlannerConfig:
     """Settings of one planner. Lengths in metres, time normalized to [0, 1].
 
+    sigma: how σ^max is read from the covariances in eqs. 16 and 29 (:class:`SigmaStat`);
     margin_scale: ε of eq. 16 (tgo); min_margin: floor of every tgo margin (m);
     chomp_margin: CHOMP's constant margin (m); k_w1, k_w2: eq. 29; metric_normalize divides
     σ_e^max(t) by its maximum over the trajectory before eq. 29, and metric_floor bounds
@@ -116,7 +119,7 @@ class PlannerConfig:
     method: str = "tgo"
     weights: Weights = dataclasses.field(default_factory=Weights)
     margin_scale: float = 1.0
-    margin_stat: str = "variance"
+    sigma: str = "std"
     min_margin: float = 0.03
     chomp_margin: float = 0.05
     k_w1: float = 1.0
@@ -138,7 +141,7 @@ class PlannerConfig:
 
     def __post_init__(self):
         self.method = Method.resolve(self.method)
-        self.margin_stat = MarginStat.resolve(self.margin_stat)
+        self.sigma = SigmaStat.resolve(self.sigma)
         self.gradient = GradientSource.resolve(self.gradient)
         if isinstance(self.weights, (list, tuple)):
             self.weights = Weights.from_sequence(self.weights)
@@ -185,13 +188,13 @@ class PlanResult:
         )
 
 
-def metric_weights(var_max_ee: Tensor, k_w1: float, k_w2: float, normalize: bool = True, floor: float = 0.01) -> Tensor:
-    """Eq. 29, W_tt = k_w1·exp(−k_w2·σ_e^max(t)), per waypoint (B, N).
+def metric_weights(sigma_ee: Tensor, k_w1: float, k_w2: float, normalize: bool = True, floor: float = 0.01) -> Tensor:
+    """Eq. 29, W_tt = k_w1·exp(−k_w2·σ_e^max(t)), per waypoint (B, N), from σ_e^max (B, N).
 
     With ``normalize`` σ is divided by its maximum over the trajectory, so k_w2 is unit-free
     and W spans [k_w1·e^(−k_w2), k_w1]; W is floored at k_w1·floor either way so the metric
     never turns singular."""
-    s = var_max_ee
+    s = sigma_ee
     if normalize:
         s = s / s.amax(dim=1, keepdim=True).clamp_min(1e-300)
     return (k_w1 * torch.exp(-k_w2 * s)).clamp_min(k_w1 * floor)
@@ -250,16 +253,16 @@ class Planner:
                 f"guide: expected a distribution over {init.shape[1]} waypoints, got {guide.mean_ee.shape[1]}; "
                 "resample the demonstrations to the trajectory's length"
             )
-        if self.config.method is Method.TGO and guide is None:
-            return
 
     def _margins(self, guide, like: Tensor) -> Tensor | float:
         cfg = self.config
         if cfg.method is Method.CHOMP or guide is None:
             return cfg.chomp_margin if cfg.method is Method.CHOMP else cfg.min_margin
-        var = guide.var_max_body.to(like)  # (B, N, U)
-        stat = var if cfg.margin_stat is MarginStat.VARIANCE else var.clamp_min(0).sqrt()
-        return (cfg.margin_scale * stat).clamp_min(cfg.min_margin)
+        sigma = self._sigma(guide.var_max_body.to(like))  # (B, N, U)
+        return (cfg.margin_scale * sigma).clamp_min(cfg.min_margin)
+
+    def _sigma(self, var_max: Tensor) -> Tensor:
+        return var_max if self.config.sigma is SigmaStat.VARIANCE else var_max.clamp_min(0).sqrt()
 
     def _weights(self, weights, B: int, like: Tensor) -> Tensor:
         if weights is None:
@@ -293,7 +296,7 @@ class Planner:
         """Factor of M over the interior waypoints: KᵀWK/dt (tgo) or KᵀK/dt (CHOMP)."""
         cfg = self.config
         if cfg.method is Method.TGO and guide is not None:
-            w = metric_weights(guide.var_max_ee.to(like), cfg.k_w1, cfg.k_w2, cfg.metric_normalize, cfg.metric_floor)
+            w = metric_weights(self._sigma(guide.var_max_ee.to(like)), cfg.k_w1, cfg.k_w2, cfg.metric_normalize, cfg.metric_floor)
             w = w.expand(B, N)
         else:
             w = like.new_ones(B, N)

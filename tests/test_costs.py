@@ -1,0 +1,139 @@
+"""Every analytic functional gradient against autograd of its discretized cost (float64)."""
+
+import pytest
+import torch
+
+import tgo
+from tgo.costs import local_collision_cost
+from common import BATCH_SIZES, generator, smooth_trajectory
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return tgo.Robot.builtin("planar3")
+
+
+def autograd_gradient(cost, traj):
+    traj = traj.clone().requires_grad_(True)
+    (g,) = torch.autograd.grad(cost(traj).sum(), traj)
+    return g
+
+
+def rel_err(a, b):
+    return ((a - b).norm() / b.norm()).item()
+
+
+def interior(g):
+    return g[:, 1:-1]
+
+
+@pytest.mark.parametrize("B", BATCH_SIZES)
+def test_smoothness_gradient_exact(B):
+    traj = smooth_trajectory(40, B) + 0.05 * torch.randn(B, 40, 3, generator=generator(), dtype=torch.float64)
+    cost = tgo.SmoothnessCost()
+    g = cost.functional_gradient(traj)
+    assert g.shape == (B, 40, 3)
+    assert rel_err(interior(g), interior(autograd_gradient(cost, traj))) <= 1e-8
+    assert torch.all(g[:, 0] == 0) and torch.all(g[:, -1] == 0)
+
+
+def test_smoothness_matches_dense_K_formulation():
+    """Eqs. 20-23 with an explicit K and e: ½‖Kτ+e‖²/dt and Kᵀ(Kτ+e)/dt."""
+    N, D = 12, 3
+    traj = smooth_trajectory(N)
+    n = N - 2
+    K = torch.zeros(n + 1, n, dtype=torch.float64)
+    K[torch.arange(n), torch.arange(n)] = 1.0
+    K[torch.arange(1, n + 1), torch.arange(n)] = -1.0
+    e = torch.zeros(n + 1, D, dtype=torch.float64)
+    e[0], e[-1] = -traj[0, 0], traj[0, -1]
+    dt = 1.0 / (N - 1)
+    r = K @ traj[0, 1:-1] + e
+    cost = tgo.SmoothnessCost()
+    assert torch.allclose(cost(traj)[0], 0.5 * r.pow(2).sum() / dt, rtol=1e-12)
+    assert torch.allclose(cost.functional_gradient(traj)[0, 1:-1], K.T @ r / dt, rtol=1e-12)
+
+
+@pytest.mark.parametrize("B", BATCH_SIZES)
+def test_demonstration_gradient_exact(robot, B):
+    gen = generator(B)
+    traj = smooth_trajectory(30, B)
+    x, _ = robot.end_effector(traj)
+    mean = x + 0.05 * torch.randn(x.shape, generator=gen, dtype=torch.float64)
+    A = torch.randn(B, 30, 2, 2, generator=gen, dtype=torch.float64)
+    prec = A @ A.transpose(-1, -2) + 0.5 * torch.eye(2, dtype=torch.float64)
+    cost = tgo.DemonstrationCost(robot, mean, prec)
+    assert rel_err(interior(cost.functional_gradient(traj)), interior(autograd_gradient(cost, traj))) <= 1e-8
+
+
+def test_local_collision_cost_is_continuous_and_grows_with_penetration():
+    m = torch.tensor(0.1, dtype=torch.float64)
+    eps = 1e-9
+    for d0 in (0.0, 0.1):  # the two case boundaries of eq. 16
+        lo, _ = local_collision_cost(torch.tensor(d0 - eps, dtype=torch.float64), m)
+        hi, _ = local_collision_cost(torch.tensor(d0 + eps, dtype=torch.float64), m)
+        assert abs(lo - hi) < 1e-8
+    d = torch.linspace(-0.3, 0.2, 501, dtype=torch.float64)
+    c, dc = local_collision_cost(d, m)
+    assert torch.all(torch.diff(c) <= 1e-15)  # non-increasing in d: grows with penetration
+    assert torch.allclose(c[d <= 0], -d[d <= 0] + 0.05)  # corrected third case
+    # dc/dd against finite differences away from the kinks
+    dd = (local_collision_cost(d + 1e-7, m)[0] - local_collision_cost(d - 1e-7, m)[0]) / 2e-7
+    assert torch.allclose(dc, dd, atol=1e-6)
+
+
+def obstacle_case(robot, N, subsamples):
+    """A smooth case: a circle the arm sweeps through mid-motion, clear of start and goal by
+    more than the margin (so no boundary term of the discrete sum enters)."""
+    traj = smooth_trajectory(N)
+    x, _ = robot.end_effector(traj)
+    centre = x[0, N // 2] + torch.tensor([0.1, 0.1], dtype=torch.float64)
+    scene = tgo.Scene.spheres(centre[None], torch.tensor([0.1], dtype=torch.float64))
+    cost = tgo.ObstacleCost(robot, scene, margin=0.03, subsamples=subsamples)
+    xb, _ = robot.body_points(traj)
+    d = scene.signed_distance(xb)[0] - robot.body_radii
+    assert d[:, 0].min() > 0.03 and d[:, -1].min() > 0.03 and d.min() < 0  # penetrates mid-motion
+    return cost, traj
+
+
+@pytest.mark.parametrize("subsamples", [1, 4])
+def test_obstacle_gradient_converges_with_resolution(robot, subsamples):
+    errors = []
+    for N in (50, 100, 200):
+        cost, traj = obstacle_case(robot, N, subsamples)
+        errors.append(rel_err(interior(cost.functional_gradient(traj)), interior(autograd_gradient(cost, traj))))
+    assert errors[0] > errors[1] > errors[2], errors
+    assert errors[2] < 0.02, errors
+
+
+def test_obstacle_margin_tensor_and_cost_value(robot):
+    """A per-waypoint margin tensor equal to a constant gives the constant-margin cost, and
+    the cost is zero when every body point is farther than its margin."""
+    cost, traj = obstacle_case(robot, 60, 2)
+    U = robot.num_body_points
+    tensor_cost = tgo.ObstacleCost(robot, cost.scene, torch.full((1, 60, U), 0.03, dtype=torch.float64), 2)
+    assert torch.allclose(cost(traj), tensor_cost(traj), rtol=1e-12)
+    far = tgo.ObstacleCost(robot, tgo.Scene.spheres(torch.tensor([[5.0, 5.0]]), torch.tensor([0.1])), 0.03, 2)
+    assert far(traj).item() == 0.0
+
+
+def test_manipulability_gradient_in_null_space(robot):
+    traj = smooth_trajectory(25, 3)
+    cost = tgo.ManipulabilityCost(robot)
+    g = cost.functional_gradient(traj)
+    _, J = robot.end_effector(traj)
+    Jg = (J @ g[..., None]).squeeze(-1)
+    assert g.norm() > 1e-3  # the planar arm is redundant: a null space exists
+    assert Jg.norm() <= 1e-8 * g.norm()
+    # the projected gradient is the null-space projection of the autograd gradient
+    raw = autograd_gradient(cost, traj)
+    null = torch.eye(3, dtype=torch.float64) - torch.linalg.pinv(J) @ J
+    assert torch.allclose(interior(g), interior((null @ raw[..., None]).squeeze(-1)), atol=1e-12)
+
+
+def test_manipulability_value_closed_form(robot):
+    """For the planar arm √det(JJᵀ) is |l1 l2 sin q2 + ...|; check against the dense formula."""
+    traj = smooth_trajectory(9)
+    _, J = robot.end_effector(traj)
+    expected = -torch.sqrt(torch.det(J @ J.transpose(-1, -2))).sum(1) / 8
+    assert torch.allclose(tgo.ManipulabilityCost(robot)(traj), expected, rtol=1e-9)

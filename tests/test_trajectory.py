@@ -1,0 +1,32 @@
+import pytest
+import torch
+
+from tgo.trajectory import straight_line, upsample, upsample_transpose
+from common import generator
+
+
+@pytest.mark.parametrize("S", [1, 2, 5])
+def test_upsample_keeps_waypoints_and_is_linear(S):
+    x = torch.randn(2, 6, 3, generator=generator(), dtype=torch.float64)
+    f = upsample(x, S)
+    assert f.shape == (2, 5 * S + 1, 3)
+    assert torch.equal(f[:, ::S], x)
+    if S > 1:  # midpoint of the first segment
+        assert torch.allclose(f[:, 1], x[:, 0] + (x[:, 1] - x[:, 0]) / S)
+
+
+@pytest.mark.parametrize("S", [1, 3, 4])
+def test_upsample_transpose_is_the_adjoint(S):
+    gen = generator(S)
+    x = torch.randn(3, 7, 2, 2, generator=gen, dtype=torch.float64)
+    y = torch.randn(3, 6 * S + 1, 2, 2, generator=gen, dtype=torch.float64)
+    lhs = (upsample(x, S) * y).sum()
+    rhs = (x * upsample_transpose(y, S)).sum()
+    assert torch.allclose(lhs, rhs, rtol=1e-12)
+
+
+def test_straight_line():
+    a, b = torch.zeros(2, 3), torch.ones(2, 3)
+    t = straight_line(a, b, 11)
+    assert t.shape == (2, 11, 3)
+    assert torch.allclose(t[:, 5], torch.full((2, 3), 0.5))
