@@ -178,13 +178,14 @@ class PlanResult:
     min_clearance: Tensor  # (B,) metres, dense check (negative = penetration)
     within_limits: Tensor  # (B,)
     method: str = "tgo"
+    history: Tensor | None = None  # (B, T+1, N, D) trajectories per iteration, if recorded
 
     def __getitem__(self, b: int) -> "PlanResult":
         pick = lambda t: t[b : b + 1]
         return PlanResult(
             pick(self.trajectory), pick(self.initial), pick(self.cost), {k: pick(v) for k, v in self.costs.items()},
             pick(self.iterations), pick(self.converged), pick(self.collision_free), pick(self.min_clearance),
-            pick(self.within_limits), self.method,
+            pick(self.within_limits), self.method, None if self.history is None else pick(self.history),
         )
 
 
@@ -363,13 +364,14 @@ class Planner:
         return traj
 
     # ------------------------------------------------------------------ the optimizer
-    def plan(self, init: Tensor, scene: Scene, guide=None, weights=None) -> PlanResult:
+    def plan(self, init: Tensor, scene: Scene, guide=None, weights=None, record: bool = False) -> PlanResult:
         """Optimize a batch of trajectories.
 
         init (B, N, D): initial trajectories; rows 0 and N-1 are the fixed start and goal.
         scene: obstacles, batch B or 1. guide: a :class:`tgo.ConditionalDistribution` over the
         same N waypoints, batch B or 1 (required for the demonstration term and the tgo metric).
-        weights: :class:`Weights`, (4,) or (B, 4)."""
+        weights: :class:`Weights`, (4,) or (B, 4). record: keep the trajectory of every
+        iteration in ``result.history``."""
         cfg = self.config
         self._check_inputs(init, guide)
         B, N, _ = init.shape
@@ -398,6 +400,7 @@ class Planner:
         active = torch.ones(B, dtype=torch.bool, device=like.device)
         iters = torch.zeros(B, dtype=torch.long, device=like.device)
         hist_total, hist_terms = [C], [vals]
+        hist_traj = [traj] if record else None
         for _ in range(cfg.iterations):
             d = chol.solve(g[:, 1:-1])  # (B, n, D)
             slope = (g[:, 1:-1] * d).sum((1, 2))  # (B,) ≥ 0
@@ -428,6 +431,8 @@ class Planner:
             traj, C, vals, g = new
             hist_total.append(C)
             hist_terms.append(vals)
+            if record:
+                hist_traj.append(traj)
             active = active & ~done
             if not bool(active.any()):
                 break
@@ -445,4 +450,5 @@ class Planner:
             min_clearance=clearance,
             within_limits=self.robot.within_limits(traj).all(-1),
             method=cfg.method.value,
+            history=torch.stack(hist_traj, 1) if record else None,
         )

@@ -1,0 +1,155 @@
+"""Planning on the planar arm: tgo vs CHOMP on the same code."""
+
+import pytest
+import torch
+
+import tgo
+from tgo.planner import metric_band
+from common import PLANAR_WEIGHTS, obstacle_on_mean, planar_guide
+
+
+@pytest.fixture(scope="module")
+def setup():
+    return planar_guide()
+
+
+def config(method, **kw):
+    return tgo.PlannerConfig(method=method, weights=PLANAR_WEIGHTS, **kw)
+
+
+def deviation(robot, traj, guide):
+    x, _ = robot.end_effector(traj)
+    return (x - guide.mean_ee).pow(2).sum(-1)  # (B, N) per-waypoint squared EE deviation
+
+
+@pytest.fixture(scope="module")
+def late_plans(setup):
+    robot, guide = setup
+    scene = obstacle_on_mean(guide, 0.8)
+    return {m: tgo.Planner(robot, config(m)).plan(guide.mean_q, scene, guide) for m in ("tgo", "chomp")}
+
+
+@pytest.fixture(scope="module")
+def early_plans(setup):
+    robot, guide = setup
+    scene = obstacle_on_mean(guide, 0.25)
+    return {m: tgo.Planner(robot, config(m)).plan(guide.mean_q, scene, guide) for m in ("tgo", "chomp")}
+
+
+@pytest.mark.parametrize("which", ["early", "late"])
+@pytest.mark.parametrize("method", ["tgo", "chomp"])
+def test_plans_are_feasible(setup, early_plans, late_plans, which, method):
+    robot, guide = setup
+    res = (early_plans if which == "early" else late_plans)[method]
+    init_free, _ = tgo.collision_check(robot, obstacle_on_mean(guide, 0.25 if which == "early" else 0.8), guide.mean_q)
+    assert not init_free.item()  # the obstacle sits on the mean path
+    assert res.collision_free.item() and res.min_clearance.item() > 0
+    assert res.within_limits.item()
+    assert torch.equal(res.trajectory[:, 0], guide.mean_q[:, 0])
+    assert torch.equal(res.trajectory[:, -1], guide.mean_q[:, -1])
+    lo, hi = robot.limits(res.trajectory)
+    assert torch.all(res.trajectory >= lo) and torch.all(res.trajectory <= hi)
+    # the line search only accepts decreasing steps: the cost history never goes up
+    assert torch.all(torch.diff(res.cost, dim=1) <= 0)
+    assert res.iterations.item() < 200 or res.converged.item() is False
+    assert torch.isfinite(res.trajectory).all()
+
+
+def test_tgo_stays_rigid_where_demos_agree(setup, late_plans):
+    """Late obstacle (low variance): tgo deviates less than CHOMP over the last third."""
+    robot, guide = setup
+    N = guide.mean_ee.shape[1]
+    last = slice(2 * N // 3, N)
+    dev = {m: deviation(robot, r.trajectory, guide)[0, last].sum().item() for m, r in late_plans.items()}
+    assert dev["tgo"] < 0.5 * dev["chomp"], dev
+
+
+def test_metric_keeps_low_variance_phase_rigid(setup):
+    """The covariant response M⁻¹e to a push at the highest-variance waypoint: under KᵀWK it
+    bends where W is small and barely reaches the low-variance last third, while CHOMP's KᵀK
+    spreads it over the whole trajectory."""
+    robot, guide = setup
+    N = guide.mean_ee.shape[1]
+    sigma = guide.var_max_ee.sqrt()
+    w = tgo.metric_weights(sigma, 1.0, 3.0)
+    assert w.min() > 0 and w.max() <= 1.0
+    assert w[0, sigma[0].argmin()] > w[0, sigma[0].argmax()]  # rigid where σ is small
+    k = int(sigma[0].argmax()) - 1  # interior index of the highest-variance waypoint
+    e = torch.zeros(1, N - 2, 1, dtype=torch.float64)
+    e[0, k] = 1.0
+    reach = {}
+    for name, wt in (("tgo", w), ("chomp", torch.ones_like(w))):
+        resp = tgo.BandedCholesky(metric_band(wt, N)).solve(e)[0, :, 0]
+        assert resp.abs().argmax() == k
+        reach[name] = (resp[2 * N // 3 - 1 :].abs().max() / resp[k]).item()
+    assert reach["tgo"] < 0.5 * reach["chomp"], reach
+
+
+def test_batched_equals_one_by_one(setup):
+    robot, guide = setup
+    phases = (0.2, 0.45, 0.8)
+    scenes = [obstacle_on_mean(guide, p) for p in phases]
+    weights = torch.tensor([[1.0, 1000.0, 0.1, 0.0], [1.0, 500.0, 0.2, 0.0], [1.0, 1000.0, 0.05, 0.0]], dtype=torch.float64)
+    planner = tgo.Planner(robot, config("tgo", iterations=40))
+    batch = planner.plan(guide.mean_q.expand(3, -1, -1), tgo.Scene.stack(scenes), guide, weights)
+    for i, scene in enumerate(scenes):
+        single = planner.plan(guide.mean_q, scene, guide, weights[i])
+        assert (batch.trajectory[i] - single.trajectory[0]).abs().max() <= 1e-6
+        assert batch.iterations[i] == single.iterations[0]
+
+
+def test_autograd_gradient_source_agrees(setup):
+    robot, guide = setup
+    scene = obstacle_on_mean(guide, 0.8)
+    a = tgo.Planner(robot, config("tgo", iterations=60)).plan(guide.mean_q, scene, guide)
+    b = tgo.Planner(robot, config("tgo", iterations=60, gradient="autograd")).plan(guide.mean_q, scene, guide)
+    assert b.collision_free.item() == a.collision_free.item()
+    assert abs(a.cost[0, -1] - b.cost[0, -1]) / a.cost[0, -1] < 0.05
+
+
+def test_joint_limits_are_corrected_covariantly(setup):
+    robot, guide = setup
+    planner = tgo.Planner(robot, config("chomp"))
+    chol = planner.metric(None, 1, 30, guide.mean_q)
+    traj = torch.zeros(1, 30, 3, dtype=torch.float64)
+    traj[0, :, 1] = torch.linspace(0, 1, 30, dtype=torch.float64) * 0 + 2.0
+    traj[0, 10:20, 1] = 3.2  # beyond the 2.6 rad limit of joint2
+    out = planner._project_limits(traj, chol)
+    assert robot.within_limits(out).all()
+    clipped = torch.clamp(traj[0, :, 1], max=2.6)
+    # not a mere clip: neighbours of the violation move too, smoothly
+    assert (out[0, 5:10, 1] - clipped[5:10]).abs().max() > 1e-3
+    assert torch.equal(out[:, 0], traj[:, 0]) and torch.equal(out[:, -1], traj[:, -1])
+
+
+def test_manipulability_term_runs(setup):
+    robot, guide = setup
+    scene = obstacle_on_mean(guide, 0.8)
+    cfg = tgo.PlannerConfig(method="tgo", weights=tgo.Weights(1.0, 1000.0, 0.1, 0.5), iterations=50)
+    res = tgo.Planner(robot, cfg).plan(guide.mean_q, scene, guide)
+    assert torch.isfinite(res.costs["man"]).all() and res.costs["man"][0, -1] < 0
+    assert torch.all(torch.diff(res.cost, dim=1) <= 0)
+
+
+def test_bad_inputs(setup):
+    robot, guide = setup
+    scene = obstacle_on_mean(guide, 0.5)
+    planner = tgo.Planner(robot, config("tgo"))
+    with pytest.raises(ValueError, match=r"expected \(B, N, 3\)"):
+        planner.plan(guide.mean_q[..., :2], scene, guide)
+    bad = guide.mean_q.clone()
+    bad[0, 0, 1] = 3.0
+    with pytest.raises(ValueError, match="start: expected joint values within limits"):
+        planner.plan(bad, scene, guide)
+    bad = guide.mean_q.clone()
+    bad[0, -1, 2] = -3.0
+    with pytest.raises(ValueError, match="goal: expected joint values within limits"):
+        planner.plan(bad, scene, guide)
+    with pytest.raises(ValueError, match="distribution over 30 waypoints"):
+        planner.plan(guide.mean_q[:, :30], scene, guide)
+    with pytest.raises(ValueError, match="finite"):
+        planner.plan(guide.mean_q * float("nan"), scene, guide)
+    with pytest.raises(ValueError, match="unknown value 'rrt'"):
+        tgo.PlannerConfig(method="rrt")
+    with pytest.raises(ValueError, match="weights"):
+        planner.plan(guide.mean_q, scene, guide, weights=[1.0, 2.0])
