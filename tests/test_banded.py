@@ -55,7 +55,7 @@ def kwk_band(kband: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     p, n = kband.shape[-2] - 1, kband.shape[-1]
     band = torch.zeros_like(kband)  # (..., p+1, n)
     for k in range(p + 1):
-        for t in range(p + 1 - k):
+        for t in range(min(p - k, n - 1) + 1):
             prod = kband[..., t, :] * kband[..., t + k, :] * w  # (..., n), indexed by m = i + t
             band[..., k, : n - t] += prod[..., t:]
     return band
@@ -91,6 +91,15 @@ def problem(kind: str, p: int, B: int, n: int):
     return band, BandedCholesky(band)
 
 
+def dense_solve(A: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """torch.linalg.solve one matrix at a time: the batched CPU (MKL) solve can fail or hang with several
+    threads ("Parameter 6 was incorrect on entry to DLASWP", pytorch/pytorch#142815, #141358)."""
+    batch = torch.broadcast_shapes(A.shape[:-2], b.shape[:-2])
+    A = A.expand(*batch, *A.shape[-2:]).reshape(-1, *A.shape[-2:])  # (N, n, n)
+    bb = b.expand(*batch, *b.shape[-2:]).reshape(-1, *b.shape[-2:])  # (N, n, R)
+    return torch.stack([torch.linalg.solve(Ai, bi) for Ai, bi in zip(A, bb)]).reshape(*batch, *b.shape[-2:])
+
+
 def rel_err(x: torch.Tensor, ref: torch.Tensor) -> float:
     """max over batch elements of ‖x - ref‖ / ‖ref‖ over (n, R)."""
     return float(((x - ref).norm(dim=(-2, -1)) / ref.norm(dim=(-2, -1))).max())
@@ -113,7 +122,7 @@ def check_against_dense(kind, p, B, n, R):
     x = chol.solve(b)  # (B, n, R)
     assert x.shape == b.shape and x.dtype == DTYPE
     idx = dense_check_idx(B)
-    x_ref = torch.linalg.solve(banded_to_dense(band[idx]), b[idx])
+    x_ref = dense_solve(banded_to_dense(band[idx]), b[idx])
     tol = RTOL_ILL if kind == "metric" and n >= 512 else RTOL
     assert rel_err(x[idx], x_ref) < tol
     assert backward_err(band, x, b) < BACKWARD_TOL  # every batch element
@@ -163,7 +172,7 @@ def test_metric_accuracy_vs_long_double():
         diff = x[..., 0].numpy().astype(np.longdouble) - x_ld
         return float((np.linalg.norm(diff, axis=-1) / np.linalg.norm(x_ld, axis=-1)).max())
 
-    err_scan, err_dense = err(chol.solve(b)), err(torch.linalg.solve(banded_to_dense(band), b))
+    err_scan, err_dense = err(chol.solve(b)), err(dense_solve(banded_to_dense(band), b))
     assert err_scan < RTOL_ILL / 2 and err_dense < RTOL_ILL / 2
 
 
@@ -244,7 +253,7 @@ def test_n_less_than_p_and_unused_corner_ignored(n):
     p = 3
     band, chol = problem("diagdom", p, 4, n)
     b = torch.randn(4, n, 2, generator=make_gen("np-rhs", n), dtype=DTYPE)
-    x_ref = torch.linalg.solve(banded_to_dense(band), b)
+    x_ref = dense_solve(banded_to_dense(band), b)
     assert rel_err(chol.solve(b), x_ref) < RTOL
     assert rel_err(chol.solve_sequential(b), x_ref) < RTOL
     junk = band + 100.0 * (1 - lower_band_mask(p, n))  # entries band[k, i<k] do not exist and must be ignored
@@ -270,7 +279,7 @@ def test_vector_rhs_and_batch_shapes():
     # one factorization broadcast against a batch of right-hand sides
     xb = banded_cholesky(band[0]).solve(b4[0, :, :, :])  # band (p+1, n), b (3, n, 4)
     assert xb.shape == (3, 33, 4)
-    assert rel_err(xb, torch.linalg.solve(banded_to_dense(band[0]), b4[0])) < RTOL
+    assert rel_err(xb, dense_solve(banded_to_dense(band[0]), b4[0])) < RTOL
 
 
 def test_not_spd_raises():
@@ -349,7 +358,7 @@ def test_property_solve_matches_dense(p, n, B, R, kind, seed):
     g = torch.Generator().manual_seed(seed)
     band = random_band(kind, B, n, p, g)
     b = torch.randn(B, n, R, generator=g, dtype=DTYPE)
-    x_ref = torch.linalg.solve(banded_to_dense(band), b)
+    x_ref = dense_solve(banded_to_dense(band), b)
     chol = BandedCholesky(band)
     assert rel_err(chol.solve(b), x_ref) < RTOL
     assert rel_err(chol.solve_sequential(b), x_ref) < RTOL

@@ -28,8 +28,6 @@ Example::
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import Tensor
 
@@ -119,6 +117,8 @@ def _scan_solve(d: Tensor, a: Tensor, b: Tensor) -> Tensor:
     p, n = a.shape[-2:]
     R = b.shape[-1]
     batch = torch.broadcast_shapes(d.shape[:-1], b.shape[:-2])
+    lead = (1,) * (len(batch) + 1 - d.dim())  # align the batch dims of d, a with b's once n is moved first
+    d, a = d.reshape(*lead, *d.shape), a.reshape(*lead, *a.shape)
     c0 = (b / d[..., :, None]).movedim(-2, 0)  # (n, ..., R); the sequence dim leads so its slices are contiguous
     if p == 0:
         return c0.expand(n, *batch, R).movedim(0, -2).contiguous()
@@ -136,7 +136,7 @@ def _scan_solve(d: Tensor, a: Tensor, b: Tensor) -> Tensor:
         if 2 * k < n:
             Mt = mm(Mt[k:], Mt[: n - 2 * k])  # (n-2k, ..., p, p): indices >= 2k
         k *= 2
-    return Q[..., 0, :].movedim(0, -2)  # (..., n, R)
+    return Q[..., 0, :].movedim(0, -2).contiguous()  # (..., n, R)
 
 
 def _seq_solve(d: Tensor, a: Tensor, b: Tensor) -> Tensor:
@@ -193,6 +193,14 @@ class BandedCholesky:
     @classmethod
     def factor(cls, band: Tensor) -> "BandedCholesky":
         return cls(band)
+
+    def take(self, idx: Tensor) -> "BandedCholesky":
+        """The factors of the batch elements ``idx`` (first batch dim), without refactoring."""
+        out = object.__new__(BandedCholesky)
+        out.L, out.p, out.n = self.L[idx], self.p, self.n
+        out._fwd = tuple(t[idx] for t in self._fwd)
+        out._bwd = tuple(t[idx] for t in self._bwd)
+        return out
 
     def _solve(self, b: Tensor, method) -> Tensor:
         b, vector = _as_matrix(b, self.L, self.n)

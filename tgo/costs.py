@@ -21,6 +21,7 @@ Example::
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import torch
@@ -95,6 +96,7 @@ class CostTerm(nn.Module):
 
     name = "cost"
     needs_kinematics = True
+    batched: tuple[str, ...] = ()  # attributes with a leading problem dimension (B or 1)
 
     def __init__(self, robot: Robot | None = None, subsamples: int = 1):
         super().__init__()
@@ -105,6 +107,17 @@ class CostTerm(nn.Module):
         """Returns cost (B,), task-space point gradients (B, Nf, K, P) or None, and joint-space
         waypoint gradients (B, N, D) or None."""
         raise NotImplementedError
+
+    def take(self, idx: Tensor) -> "CostTerm":
+        """This term restricted to problems ``idx``; data broadcast over the batch (B = 1) stays."""
+        out = copy.copy(self)
+        for name in self.batched:
+            value = getattr(self, name)
+            if isinstance(value, Scene):
+                setattr(out, name, value.take(idx))
+            elif isinstance(value, Tensor) and value.ndim > 0 and value.shape[0] > 1:
+                setattr(out, name, value[idx])
+        return out
 
     def _kinematics(self, traj: Tensor) -> TrajectoryKinematics:
         robot = self.robot if self.needs_kinematics else None
@@ -154,6 +167,7 @@ class DemonstrationCost(CostTerm):
     :meth:`tgo.TrajectoryDistribution.condition`."""
 
     name = "demo"
+    batched = ("mean", "precision")
 
     def __init__(self, robot: Robot, mean: Tensor, precision: Tensor, subsamples: int = 1):
         super().__init__(robot, subsamples)
@@ -201,6 +215,7 @@ class ObstacleCost(CostTerm):
     to the waypoints through Jᵀ and the upsampling's adjoint."""
 
     name = "obs"
+    batched = ("scene", "margin")
 
     def __init__(self, robot: Robot, scene: Scene, margin: Tensor | float, subsamples: int = 4):
         super().__init__(robot, subsamples)

@@ -270,6 +270,32 @@ class Demonstrations:
             out.append(sums / counts[:, None])  # (T_r, D)
         return self._replace(out)
 
+    def smooth(self, sigma: float) -> "Demonstrations":
+        """Gaussian low-pass filter along time, ``sigma`` in samples (0 returns a copy).
+
+        DTW re-indexing leaves steps in the aligned demos (a stretch of reference samples mapped
+        to one demo sample repeats it), and their second differences dominate a smoothness
+        measure Σ‖q̈‖². The filter uses an odd extension about both end points, so the start
+        and end samples are kept exactly."""
+        if not (isinstance(sigma, (int, float, np.integer, np.floating)) and math.isfinite(sigma) and sigma >= 0):
+            raise ValueError(f"smooth: expected a finite sigma >= 0 (samples), got {sigma!r}")
+        if sigma == 0:
+            return self._replace([t.copy() for t in self._trajs])
+        half = int(math.ceil(4 * sigma))
+        k = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
+        k /= k.sum()
+        out = []
+        for traj in self._trajs:
+            T = traj.shape[0]
+            h = min(half, T - 1)
+            head = 2 * traj[0] - traj[h:0:-1]  # odd extension: keeps traj[0] under the filter
+            tail = 2 * traj[-1] - traj[-2 : -h - 2 : -1]
+            ext = np.concatenate([head, traj, tail], 0)  # (T + 2h, D)
+            kk = k[half - h : half + h + 1] / k[half - h : half + h + 1].sum()
+            filt = np.stack([np.convolve(ext[:, j], kk, mode="valid") for j in range(self._dof)], 1)
+            out.append(filt)  # (T, D)
+        return self._replace(out)
+
     def resample(self, N: int) -> "Demonstrations":
         """Linearly interpolate every demo onto N samples uniformly spaced in normalised time [0, 1].
 

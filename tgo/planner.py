@@ -223,6 +223,20 @@ def collision_check(robot: Robot, scene: Scene, traj: Tensor, resolution: int = 
     return clearance > 0, clearance
 
 
+@dataclasses.dataclass
+class Problem:
+    """The per-problem data of a batch: cost terms, metric factor and weights (B, 4)."""
+
+    terms: list
+    chol: BandedCholesky
+    weights: Tensor
+
+    def take(self, idx: Tensor) -> "Problem":
+        if idx.numel() == self.weights.shape[0]:
+            return self
+        return Problem([t.take(idx) if t is not None else None for t in self.terms], self.chol.take(idx), self.weights[idx])
+
+
 class Planner:
     """tgo or CHOMP, by ``config.method``, on one robot. :meth:`plan` takes a batch."""
 
@@ -364,6 +378,36 @@ class Planner:
         return traj
 
     # ------------------------------------------------------------------ the optimizer
+    def _iterate(self, problem: "Problem", traj, C, vals, g, eta):
+        """One covariant step with a backtracking line search for a batch of problems.
+        Returns the new (traj, C, vals, g), which problems stepped, which are done, and the
+        accepted (or last tried) step sizes."""
+        cfg = self.config
+        d = problem.chol.solve(g[:, 1:-1])  # (b, n, D)
+        slope = (g[:, 1:-1] * d).sum((1, 2))  # (b,) ≥ 0 since M is SPD
+        pending = torch.ones_like(C, dtype=torch.bool)
+        new = [traj, C, vals, g]
+        trial = eta.clone()
+        for _ in range(cfg.max_backtracks):
+            p = pending.nonzero().squeeze(1)  # evaluate only the problems still searching
+            sub = problem.take(p)
+            cand = traj[p].clone()
+            cand[:, 1:-1] = cand[:, 1:-1] - trial[p, None, None] * d[p]
+            cand = self._project_limits(cand, sub.chol)
+            Cc, vc, gc = self.evaluate(cand, sub.terms, sub.weights)
+            ok = torch.isfinite(Cc) & (Cc <= C[p] - cfg.armijo * trial[p] * slope[p])
+            acc = p[ok]
+            for k, value in enumerate((cand, Cc, vc, gc)):
+                new[k] = new[k].index_put((acc,), value[ok])
+            pending = pending.index_put((acc,), torch.zeros_like(acc, dtype=torch.bool))
+            if not bool(pending.any()):
+                break
+            trial = torch.where(pending, trial * cfg.backtrack, trial)
+        stepped = ~pending
+        rel = (C - new[1]) / C.abs().clamp_min(1e-12)
+        done = pending | (rel < cfg.tolerance)
+        return new, stepped, done, trial
+
     def plan(self, init: Tensor, scene: Scene, guide=None, weights=None, record: bool = False) -> PlanResult:
         """Optimize a batch of trajectories.
 
@@ -386,7 +430,7 @@ class Planner:
         terms = self.build_terms(scene, guide, like)
         chol = self.metric(guide, B, N, like)
 
-        # Steps of one iteration:
+        # Steps of one iteration, on the problems still active (converged ones drop out):
         #   1. covariant direction  d = M⁻¹ ∇C  (banded Cholesky, factored once above)
         #   2. backtracking line search on η: τ' = τ − η d, joint limits corrected covariantly,
         #      accepted when C(τ') ≤ C(τ) − c·η·∇Cᵀd (Armijo); η grows again after a success
@@ -402,38 +446,17 @@ class Planner:
         hist_total, hist_terms = [C], [vals]
         hist_traj = [traj] if record else None
         for _ in range(cfg.iterations):
-            d = chol.solve(g[:, 1:-1])  # (B, n, D)
-            slope = (g[:, 1:-1] * d).sum((1, 2))  # (B,) ≥ 0
-            pending = active.clone()
-            new = (traj, C, vals, g)
-            trial = eta.clone()
-            for _ in range(cfg.max_backtracks):
-                cand = traj.clone()
-                cand[:, 1:-1] = traj[:, 1:-1] - trial[:, None, None] * d
-                cand = self._project_limits(cand, chol)
-                Cc, vc, gc = self.evaluate(cand, terms, lam)
-                ok = pending & torch.isfinite(Cc) & (Cc <= C - cfg.armijo * trial * slope)
-                new = (
-                    torch.where(ok[:, None, None], cand, new[0]),
-                    torch.where(ok, Cc, new[1]),
-                    torch.where(ok[:, None], vc, new[2]),
-                    torch.where(ok[:, None, None], gc, new[3]),
-                )
-                pending = pending & ~ok
-                if not bool(pending.any()):
-                    break
-                trial = torch.where(pending, trial * cfg.backtrack, trial)
-            stepped = active & ~pending
-            rel = (C - new[1]) / C.abs().clamp_min(1e-12)
-            done = active & (pending | (rel < cfg.tolerance))
-            eta = torch.where(stepped, (trial * cfg.step_growth).clamp_max(cfg.max_step_size), eta)
-            iters = iters + stepped.long()
-            traj, C, vals, g = new
+            idx = active.nonzero().squeeze(1)
+            problem = Problem(terms, chol, lam).take(idx)
+            new, stepped, done, trial = self._iterate(problem, traj[idx], C[idx], vals[idx], g[idx], eta[idx])
+            traj, C, vals, g = (t.index_put((idx,), v) for t, v in zip((traj, C, vals, g), new))
+            eta = eta.index_put((idx,), torch.where(stepped, (trial * cfg.step_growth).clamp_max(cfg.max_step_size), eta[idx]))
+            iters = iters.index_put((idx,), iters[idx] + stepped.long())
+            active = active.index_put((idx,), ~done)
             hist_total.append(C)
             hist_terms.append(vals)
             if record:
                 hist_traj.append(traj)
-            active = active & ~done
             if not bool(active.any()):
                 break
 

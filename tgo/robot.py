@@ -189,6 +189,8 @@ class Robot:
         self._is_revolute = chain._dof_is_revolute.clone()
         self._axes = chain.axes.to(torch.float64)
         self._cache: dict = {}
+        ee_idx = chain.frame_to_idx[end_effector]
+        self._skeleton_idx = torch.as_tensor(chain.parents_indices[ee_idx], dtype=torch.long).reshape(-1)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -256,6 +258,7 @@ class Robot:
                 lower=self.lower.to(like),
                 upper=self.upper.to(like),
                 radii=self.body_radii.to(like),
+                skeleton_idx=self._skeleton_idx.to(**kw),
             )
         return self._cache[key]
 
@@ -323,3 +326,14 @@ class Robot:
         c = self._consts(q)
         T = c["chain"].forward_kinematics_tensor(q.reshape(-1, self.dof), analytical_grad=False)
         return {n: T[c["chain"].frame_to_idx[n]].reshape(*q.shape[:-1], 4, 4) for n in self.link_names}
+
+    def skeleton(self, q: Tensor) -> Tensor:
+        """Origins of the frames from the root to the end-effector link, then the end-effector
+        point: (..., L, P), for drawing the arm as a polyline."""
+        self.check_configuration(q)
+        c = self._consts(q)
+        T = c["chain"].forward_kinematics_tensor(q.reshape(-1, self.dof), analytical_grad=False)
+        pts = T[c["skeleton_idx"], :, :3, 3]  # (L, Bf, 3)
+        ee = self.kinematics(q, validate=False).points_world[:1]  # (1, Bf, 3)
+        pts = torch.cat([pts, ee], 0)[..., c["task_axes"]].transpose(0, 1)
+        return pts.reshape(*q.shape[:-1], *pts.shape[1:])

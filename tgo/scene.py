@@ -141,6 +141,13 @@ class Scene:
             prims[kind] = {n: t[i : i + 1] for n, t in p.items()}
         return Scene(prims, self.dim)
 
+    def take(self, idx: Tensor) -> "Scene":
+        """The scenes of problems ``idx`` (a long tensor); a broadcast (B = 1) scene stays as is."""
+        prims = {}
+        for kind, p in self.primitives.items():
+            prims[kind] = {n: (t[idx] if p["valid"].shape[0] > 1 else t) for n, t in p.items()}
+        return Scene(prims, self.dim)
+
     def to(self, device=None, dtype=None) -> "Scene":
         def move(t):
             return t.to(device=device, dtype=dtype) if t.is_floating_point() else t.to(device=device)

@@ -1,0 +1,58 @@
+# Planar 3-link experiments (paper Sec. IV-A). Schema: tgo/experiments/config.py (PlanarConfig).
+#   python scripts/planar.py                                  # tgo (+ CHOMP for comparison) on scene 'early'
+#   python scripts/planar.py -m planner=tgo,chomp scene=early,late
+#   python scripts/planar.py scene=random                     # Fig. 3: 100 seeded random scenes
+defaults:
+  - planar_schema
+  - planner: tgo
+  - scene: early
+  - robot: planar3
+  - weights: planar
+  - _self_
+
+seed: 1
+device: cpu
+dtype: float64
+threads: 1           # torch intra-op threads (0 = torch default); small planar problems want 1
+demos: null          # .npz of demonstrations; null = the shipped set tgo/data/planar_demos.npz
+waypoints: 60
+align_smooth: 3.0    # Gaussian filter sigma (samples) after DTW alignment, removes re-indexing steps; 0 = none
+cov_floor: 0.01      # m: floor of the demos' per-waypoint standard deviation
+compare: true        # also run the other planner from the same initial trajectory
+rerun: true
+figures: true
+
+optimizer:
+  iterations: 200
+  step_size: 1.0
+  max_step_size: 1.0
+  step_growth: 2.0
+  backtrack: 0.5
+  max_backtracks: 12
+  armijo: 1.0e-4
+  tolerance: 1.0e-6
+  subsamples: 4          # obstacle-cost samples per segment
+  check_resolution: 10   # dense collision check: samples per segment
+  gradient: analytic     # analytic | autograd
+  limit_iterations: 10
+
+tgo:
+  margin_scale: 1.0      # ε of eq. 16
+  sigma: std             # std | variance: how σ^max is read from the covariance (eqs. 16, 29)
+  min_margin: 0.03       # m
+  k_w1: 1.0              # eq. 29
+  k_w2: 3.0
+  metric_normalize: true
+  metric_floor: 0.01
+
+chomp:
+  margin: 0.05           # m, CHOMP's constant margin
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: outputs/planar/${scene.kind}_${planner.method}_${now:%Y%m%d-%H%M%S}
+  sweep:
+    dir: multirun/planar/${now:%Y%m%d-%H%M%S}
+    subdir: ${hydra.job.override_dirname}

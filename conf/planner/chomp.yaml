@@ -1,0 +1,2 @@
+# Baseline: metric KᵀK, no demonstration term, constant margin (chomp.margin).
+method: chomp

@@ -1,0 +1,2 @@
+# The paper's method: metric KᵀWK, demonstration term, variance-scaled margins.
+method: tgo

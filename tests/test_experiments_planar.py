@@ -1,0 +1,108 @@
+"""Smoke tests of the planar Hydra app: every config-group choice composes and runs on a tiny
+problem, the script runs end to end and writes its files, and the joblib launcher sweeps."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf.errors import ValidationError
+
+from tgo.experiments.config import register
+from tgo.experiments.planar import run
+from tgo.recording import read_recording
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = str(ROOT / "conf")
+TINY = ["waypoints=20", "optimizer.iterations=5", "scene.trials=3", "rerun=false", "figures=false"]
+METRIC_KEYS = {
+    "planner", "scene", "collision_free", "joint_limits_ok", "min_clearance_m", "smoothness",
+    "deviation", "deviation_profile", "iterations", "wall_time_s",
+}
+
+register()
+
+
+def composed(overrides):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose("planar", overrides=overrides)
+
+
+@pytest.mark.parametrize("planner", ["tgo", "chomp"])
+@pytest.mark.parametrize("scene", ["early", "late", "random"])
+def test_every_group_choice_composes_and_runs(tmp_path, planner, scene):
+    cfg = composed([f"planner={planner}", f"scene={scene}", "robot=planar3", "weights=planar", *TINY])
+    assert cfg.planner.method.value == planner and cfg.scene.kind.value == scene
+    metrics = run(cfg, tmp_path, progress=False)
+    assert METRIC_KEYS <= set(metrics)
+    assert metrics["planner"] == planner and metrics["scene"] == scene
+    if scene == "random":
+        assert len(metrics["collision_free"]) == 3
+        assert (tmp_path / "summary.json").is_file()
+        assert set(metrics["summary"]) >= {"tgo", "chomp"}
+    else:
+        assert len(metrics["deviation_profile"]) == 20
+    assert (tmp_path / "metrics.json").is_file() and (tmp_path / "trajectory.npz").is_file()
+
+
+@pytest.mark.parametrize(
+    "override, error",
+    [
+        ("optimizer.iterations=lots", ValidationError),
+        ("scene.kind=middle", ValidationError),
+        ("planner.method=rrt", ValidationError),
+        ("+no_such_key=1", ValidationError),
+        ("scene=nowhere", ConfigCompositionException),
+    ],
+)
+def test_bad_config_values_fail_clearly(override, error):
+    with pytest.raises((error, ConfigCompositionException)):
+        composed([override])
+
+
+def run_script(args, cwd):
+    cmd = [sys.executable, str(ROOT / "scripts" / "planar.py"), *args]
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc
+
+
+def test_script_end_to_end_writes_its_outputs(tmp_path):
+    out = tmp_path / "run"
+    run_script([f"hydra.run.dir={out}", "scene=late", "waypoints=30", "optimizer.iterations=30"], tmp_path)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert METRIC_KEYS <= set(metrics)
+    assert metrics["scene"] == "late" and "chomp" in metrics["comparison"]
+    assert len(metrics["deviation_profile"]) == 30
+    with np.load(out / "trajectory.npz") as npz:
+        assert npz["trajectory"].shape == (1, 30, 3)
+        assert npz["ee_path"].shape == (1, 30, 2)
+        assert npz["cost_total"].shape[1] == npz["cost_smooth"].shape[1]
+        assert "chomp_trajectory" in npz
+    for png in ("fig2_late.png", "deviation_late.png", "costs.png"):
+        assert (out / png).stat().st_size > 1000
+    rec = read_recording(out / "run.rrd")
+    for entity in (
+        "world/demos/0", "world/distribution/mean", "world/distribution/covariance", "world/obstacles",
+        "world/plans/tgo/ee", "world/plans/chomp/ee", "world/arm/tgo", "world/arm/chomp", "costs/tgo/total",
+        "costs/chomp/obs",
+    ):
+        assert entity in rec["entities"], (entity, rec["entities"])
+    assert {"iteration", "waypoint"} <= set(rec["timelines"])
+
+
+def test_joblib_launcher_sweep(tmp_path):
+    sweep = tmp_path / "sweep"
+    run_script(
+        ["-m", "planner=tgo,chomp", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+         f"hydra.sweep.dir={sweep}", "compare=false", *TINY],
+        tmp_path,
+    )
+    runs = sorted(p.parent for p in sweep.rglob("metrics.json"))
+    assert len(runs) == 2
+    planners = {json.loads((r / "metrics.json").read_text())["planner"] for r in runs}
+    assert planners == {"tgo", "chomp"}

@@ -1,0 +1,173 @@
+"""tgo.recording: write .rrd files (no viewer, no network) and read them back."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+import rerun as rr
+import torch
+
+from tgo.recording import Recording, covariance_ellipsoids, read_recording
+
+M, N, T, L = 3, 10, 4, 4
+
+
+@pytest.fixture(autouse=True)
+def _strict_no_viewer(monkeypatch):
+    """Raise on rerun logging errors; fail if anything tries to reach a viewer or the network."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.delenv("RERUN", raising=False)
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("tgo.recording must not spawn a viewer or open a connection")
+
+    for name in ("spawn", "connect_grpc", "serve_grpc", "serve_web", "serve_web_viewer"):
+        if hasattr(rr, name):
+            monkeypatch.setattr(rr, name, forbidden)
+        if hasattr(rr.RecordingStream, name):
+            monkeypatch.setattr(rr.RecordingStream, name, forbidden)
+    prev = rr.error_utils.strict_mode()
+    rr.set_strict_mode(True)
+    yield
+    rr.set_strict_mode(prev)
+
+
+def _synthetic(P: int, torch_inputs: bool):
+    g = np.random.default_rng(0)
+    s = np.linspace(0.0, 1.0, N)
+    base = np.stack([s, np.sin(math.pi * s), 0.5 * s][:P], axis=-1)  # (N, P)
+    demos = base[None] + 0.02 * g.standard_normal((M, N, P))
+    mean = demos.mean(0)
+    dev = demos - mean
+    cov = np.einsum("mni,mnj->nij", dev, dev) / (M - 1) + 1e-6 * np.eye(P)
+    hist = base[None] + 0.1 * np.linspace(1.0, 0.0, T)[:, None, None]  # (T, N, P)
+    links = np.cumsum(0.3 * g.standard_normal((N, L, P)), axis=1)
+    data = dict(
+        demos=demos,
+        mean=mean,
+        cov=cov,
+        centers=np.array([[0.5, 0.6, 0.0][:P], [0.2, 0.1, 0.3][:P]]),
+        radii=np.array([0.1, 0.05]),
+        cloud=g.standard_normal((20, P)),
+        hist_tgo=hist,
+        hist_chomp=hist[::-1].copy(),
+        links=links,
+    )
+    if torch_inputs:
+        data = {k: torch.tensor(v, requires_grad=(k == "hist_tgo")) for k, v in data.items()}
+    costs = {"smooth": np.linspace(3.0, 1.0, T), "obs": np.zeros(T), "demo": torch.linspace(2.0, 0.5, T)}
+    return data, costs
+
+
+@pytest.mark.parametrize("P,torch_inputs", [(2, False), (3, True)])
+def test_write_and_read_back(tmp_path, P, torch_inputs):
+    d, costs = _synthetic(P, torch_inputs)
+    path = tmp_path / "sub" / f"exp_p{P}.rrd"
+    t0 = time.perf_counter()
+    with Recording(path, recording_name=f"test P={P}") as rec:
+        rec.log_demonstrations(d["demos"])
+        rec.log_distribution(d["mean"], d["cov"], n_sigma=2.0, every=2)
+        rec.log_spheres(d["centers"], d["radii"])
+        rec.log_points(d["cloud"], "world/cloud")
+        rec.log_path("initial", d["hist_tgo"][0])
+        rec.log_iterations("tgo", d["hist_tgo"])
+        rec.log_iterations("chomp", d["hist_chomp"])
+        rec.log_costs("tgo", costs)
+        rec.log_costs("chomp", {"smooth": costs["smooth"]})
+        rec.log_arm("tgo", d["links"])
+    assert rec.closed
+    rec.close()  # idempotent
+    with pytest.raises(RuntimeError):
+        rec.log_path("late", d["mean"])
+    assert path.is_file() and path.stat().st_size > 0
+
+    info = read_recording(path)
+    assert set(info) == {"entities", "timelines", "num_chunks"}
+    assert info["entities"] == sorted(info["entities"])
+    ents = set(info["entities"])
+    expected = {
+        "world",
+        *(f"world/demos/{m}" for m in range(M)),
+        "world/distribution/mean",
+        "world/distribution/covariance",
+        "world/obstacles",
+        "world/cloud",
+        "world/paths/initial",
+        "world/plans/tgo/ee",
+        "world/plans/chomp/ee",
+        "world/arm/tgo",
+        "world/arm/tgo/joints",
+        "world/arm/tgo/ee_trace",
+        "costs/tgo/smooth",
+        "costs/tgo/obs",
+        "costs/tgo/demo",
+        "costs/chomp/smooth",
+    }
+    assert expected <= ents, expected - ents
+    assert "world/demos/3" not in ents
+    assert "costs/chomp/obs" not in ents
+    assert not any(e.startswith("/") or e.startswith("__") for e in ents)
+    assert {"iteration", "waypoint"} <= set(info["timelines"])
+    assert info["num_chunks"] >= len(expected)
+    assert time.perf_counter() - t0 < 30.0  # no viewer start-up, no connection time-outs
+
+
+def test_no_arm_means_no_waypoint_timeline(tmp_path):
+    d, costs = _synthetic(2, False)
+    path = tmp_path / "static.rrd"
+    rec = Recording(path)
+    rec.log_demonstrations(d["demos"])
+    rec.log_spheres(d["centers"], d["radii"])
+    rec.close()
+    info = read_recording(path)
+    assert "waypoint" not in info["timelines"]
+    assert "iteration" not in info["timelines"]
+    assert "world/arm/tgo" not in info["entities"]
+    assert {"world/demos/0", "world/obstacles"} <= set(info["entities"])
+
+    path2 = tmp_path / "iters.rrd"
+    with Recording(path2) as rec:
+        rec.log_iterations("tgo", d["hist_tgo"])
+    info2 = read_recording(path2)
+    assert "iteration" in info2["timelines"] and "waypoint" not in info2["timelines"]
+
+
+def test_read_missing_file(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        read_recording(tmp_path / "nope.rrd")
+
+
+def test_bad_shapes_raise(tmp_path):
+    with Recording(tmp_path / "bad.rrd") as rec:
+        with pytest.raises(ValueError):
+            rec.log_demonstrations(np.zeros((N, 2)))  # missing M axis
+        with pytest.raises(ValueError):
+            rec.log_arm("tgo", np.zeros((N, L, 4)))  # P = 4
+
+
+@pytest.mark.parametrize("P", [2, 3])
+def test_covariance_ellipsoids_reconstruct(P):
+    g = np.random.default_rng(1)
+    A = g.standard_normal((5, P, P))
+    cov = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(P)
+    half, quat = covariance_ellipsoids(cov, n_sigma=2.0)
+    assert half.shape == (5, 3) and quat.shape == (5, 4)
+    np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0)
+    for k in range(5):
+        x, y, z, w = quat[k]
+        R = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+        S = R @ np.diag((half[k] / 2.0) ** 2) @ R.T  # (n_sigma = 2) -> covariance
+        np.testing.assert_allclose(S[:P, :P], cov[k], atol=1e-9)
+        if P == 2:
+            np.testing.assert_allclose(half[k, 2], 1e-3)
+            np.testing.assert_allclose(R[2], [0.0, 0.0, 1.0], atol=1e-12)

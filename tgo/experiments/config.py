@@ -1,0 +1,190 @@
+"""Typed schemas of the Hydra experiment configs (``conf/``).
+
+They are registered in Hydra's ConfigStore by :func:`register`, so a bad value or an unknown
+key fails with Hydra's own message. Lengths are in metres.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from typing import Optional
+
+from ..planner import PlannerConfig, Weights
+
+__all__ = [
+    "PlannerName",
+    "SceneKind",
+    "SigmaName",
+    "GradientName",
+    "PlannerGroup",
+    "SceneConfig",
+    "RobotConfig",
+    "WeightsConfig",
+    "OptimizerConfig",
+    "TgoParams",
+    "ChompParams",
+    "PlanarConfig",
+    "register",
+    "planner_config",
+]
+
+
+class PlannerName(enum.Enum):
+    tgo = "tgo"
+    chomp = "chomp"
+
+
+class SceneKind(enum.Enum):
+    early = "early"
+    late = "late"
+    random = "random"
+
+
+class SigmaName(enum.Enum):
+    std = "std"
+    variance = "variance"
+
+
+class GradientName(enum.Enum):
+    analytic = "analytic"
+    autograd = "autograd"
+
+
+@dataclasses.dataclass
+class PlannerGroup:
+    method: PlannerName = PlannerName.tgo
+
+
+@dataclasses.dataclass
+class SceneConfig:
+    """``early``/``late``: one circle of ``radius`` on the demo mean's EE path at ``phase``,
+    shifted by ``offset``. ``random``: ``trials`` scenes, each with one circle at a uniform
+    phase in ``phase_range`` and an offset drawn uniformly in a disc of radius ``offset_max``,
+    redrawn until the start and goal poses clear it by ``endpoint_clearance``."""
+
+    kind: SceneKind = SceneKind.early
+    phase: float = 0.25
+    radius: float = 0.1
+    offset: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0])
+    trials: int = 100
+    phase_range: list[float] = dataclasses.field(default_factory=lambda: [0.15, 0.85])
+    offset_max: float = 0.03
+    endpoint_clearance: float = 0.05
+
+
+@dataclasses.dataclass
+class RobotConfig:
+    name: str = "planar3"
+
+
+@dataclasses.dataclass
+class WeightsConfig:
+    """θ = [λ_smooth, λ_obs, λ_demo, λ_man] (eq. 10)."""
+
+    smooth: float = 1.0
+    obs: float = 1000.0
+    demo: float = 0.1
+    man: float = 0.0
+
+
+@dataclasses.dataclass
+class OptimizerConfig:
+    iterations: int = 200
+    step_size: float = 1.0
+    max_step_size: float = 1.0
+    step_growth: float = 2.0
+    backtrack: float = 0.5
+    max_backtracks: int = 12
+    armijo: float = 1e-4
+    tolerance: float = 1e-6
+    subsamples: int = 4
+    check_resolution: int = 10
+    gradient: GradientName = GradientName.analytic
+    limit_iterations: int = 10
+
+
+@dataclasses.dataclass
+class TgoParams:
+    """Eq. 16 margins (ε = margin_scale, floored at min_margin) and eq. 29 metric."""
+
+    margin_scale: float = 1.0
+    sigma: SigmaName = SigmaName.std
+    min_margin: float = 0.03
+    k_w1: float = 1.0
+    k_w2: float = 3.0
+    metric_normalize: bool = True
+    metric_floor: float = 0.01
+
+
+@dataclasses.dataclass
+class ChompParams:
+    margin: float = 0.05
+
+
+@dataclasses.dataclass
+class PlanarConfig:
+    planner: PlannerGroup = dataclasses.field(default_factory=PlannerGroup)
+    scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
+    robot: RobotConfig = dataclasses.field(default_factory=RobotConfig)
+    weights: WeightsConfig = dataclasses.field(default_factory=WeightsConfig)
+    optimizer: OptimizerConfig = dataclasses.field(default_factory=OptimizerConfig)
+    tgo: TgoParams = dataclasses.field(default_factory=TgoParams)
+    chomp: ChompParams = dataclasses.field(default_factory=ChompParams)
+    seed: int = 1
+    device: str = "cpu"
+    dtype: str = "float64"
+    threads: int = 1  # torch intra-op threads; 0 keeps torch's default (parallel sweeps want 1)
+    demos: Optional[str] = None  # .npz of demonstrations; None = the shipped planar set
+    waypoints: int = 60
+    align_smooth: float = 3.0  # Gaussian filter sigma (samples) after DTW alignment; 0 = none
+    cov_floor: float = 0.01  # m, floor of the demos' per-waypoint standard deviation
+    compare: bool = True  # also run the other planner on the same scene(s), for figures and ratios
+    rerun: bool = True
+    figures: bool = True
+
+
+def register() -> None:
+    """Register the schemas with Hydra's ConfigStore (idempotent)."""
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(name="planar_schema", node=PlanarConfig)
+    cs.store(group="planner", name="tgo_schema", node=PlannerGroup)
+    cs.store(group="scene", name="scene_schema", node=SceneConfig)
+    cs.store(group="robot", name="robot_schema", node=RobotConfig)
+    cs.store(group="weights", name="weights_schema", node=WeightsConfig)
+
+
+def _value(x):
+    return x.value if isinstance(x, enum.Enum) else x
+
+
+def planner_config(cfg, method: str) -> PlannerConfig:
+    """A :class:`tgo.PlannerConfig` for ``method`` from an experiment config (DictConfig or dataclass)."""
+    opt, tp = cfg.optimizer, cfg.tgo
+    w = cfg.weights
+    return PlannerConfig(
+        method=method,
+        weights=Weights(float(w.smooth), float(w.obs), float(w.demo), float(w.man)),
+        margin_scale=tp.margin_scale,
+        sigma=_value(tp.sigma),
+        min_margin=tp.min_margin,
+        chomp_margin=cfg.chomp.margin,
+        k_w1=tp.k_w1,
+        k_w2=tp.k_w2,
+        metric_normalize=tp.metric_normalize,
+        metric_floor=tp.metric_floor,
+        iterations=opt.iterations,
+        step_size=opt.step_size,
+        max_step_size=opt.max_step_size,
+        step_growth=opt.step_growth,
+        backtrack=opt.backtrack,
+        max_backtracks=opt.max_backtracks,
+        armijo=opt.armijo,
+        tolerance=opt.tolerance,
+        subsamples=opt.subsamples,
+        check_resolution=opt.check_resolution,
+        gradient=_value(opt.gradient),
+        limit_iterations=opt.limit_iterations,
+    )
