@@ -151,6 +151,12 @@ def test_solve_matches_dense_large(B, n, kind, p, R):
     check_against_dense(kind, p, B, n, R)
 
 
+@pytest.mark.parametrize("kind,p", [("metric", 1), ("kwk", 3)])
+@pytest.mark.parametrize("B", BATCH_SIZES)
+def test_solve_batch_sizes(B, kind, p):
+    check_against_dense(kind, p, B, 64, 7)
+
+
 def test_metric_accuracy_vs_long_double():
     """At n=1024 the metric is ill conditioned: both solvers are ~1e-10 off a long-double Thomas solve."""
     B, n = 4, 1024
@@ -280,6 +286,19 @@ def test_vector_rhs_and_batch_shapes():
     xb = banded_cholesky(band[0]).solve(b4[0, :, :, :])  # band (p+1, n), b (3, n, 4)
     assert xb.shape == (3, 33, 4)
     assert rel_err(xb, dense_solve(banded_to_dense(band[0]), b4[0])) < RTOL
+
+
+def test_factor_constructors_and_take():
+    band, chol = problem("diagdom", 2, 7, 64)
+    b = torch.randn(7, 64, 3, generator=make_gen("ctor"), dtype=DTYPE)
+    x = chol.solve(b)
+    assert torch.equal(BandedCholesky.factor(band).solve(b), x)
+    assert torch.equal(banded_cholesky(band).L, chol.L)
+    assert torch.equal(solve_banded_spd(band, b), x)
+    idx = torch.tensor([5, 0, 2])
+    sub = chol.take(idx)
+    assert torch.equal(sub.L, chol.L[idx])
+    assert rel_err(sub.solve(b[idx]), x[idx]) < 1e-15
 
 
 def test_not_spd_raises():

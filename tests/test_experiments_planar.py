@@ -55,7 +55,8 @@ def test_every_group_choice_composes_and_runs(tmp_path, planner, scene):
         ("optimizer.iterations=lots", ValidationError),
         ("scene.kind=middle", ValidationError),
         ("planner.method=rrt", ValidationError),
-        ("+no_such_key=1", ValidationError),
+        ("no_such_key=1", ValidationError),
+        ("optimizer.no_such_setting=1", ValidationError),
         ("scene=nowhere", ConfigCompositionException),
     ],
 )

@@ -51,7 +51,7 @@ def test_plans_are_feasible(setup, early_plans, late_plans, which, method):
     assert torch.all(res.trajectory >= lo) and torch.all(res.trajectory <= hi)
     # the line search only accepts decreasing steps: the cost history never goes up
     assert torch.all(torch.diff(res.cost, dim=1) <= 0)
-    assert res.iterations.item() < 200 or res.converged.item() is False
+    assert res.converged.item()  # converged within the iteration budget
     assert torch.isfinite(res.trajectory).all()
 
 

@@ -2,5 +2,5 @@
 # (CHOMP ignores demo and man).
 smooth: 1.0
 obs: 1000.0
-demo: 0.1
+demo: 0.01
 man: 0.0

@@ -84,7 +84,7 @@ class WeightsConfig:
 
     smooth: float = 1.0
     obs: float = 1000.0
-    demo: float = 0.1
+    demo: float = 0.01
     man: float = 0.0
 
 
