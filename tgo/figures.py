@@ -35,6 +35,14 @@ def _covariance_ellipse(mean, cov, n_sigma=1.0, **kw) -> Ellipse:
     return Ellipse(mean, w, h, angle=angle, **kw)
 
 
+def _save(fig, path: str | Path) -> Path:
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
 def plot_planar_scene(
     path: str | Path,
     demos_ee,
@@ -73,11 +81,7 @@ def plot_planar_scene(
     ax.set_title(title)
     ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_deviation_profiles(path: str | Path, profiles: Mapping[str, np.ndarray], sigma: np.ndarray, title: str = "") -> Path:
@@ -95,11 +99,7 @@ def plot_deviation_profiles(path: str | Path, profiles: Mapping[str, np.ndarray]
     ax2.set_ylabel("demo σ_e^max [m]")
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_fig3(path: str | Path, smoothness: Mapping[str, np.ndarray], deviation: Mapping[str, np.ndarray]) -> Path:
@@ -114,11 +114,7 @@ def plot_fig3(path: str | Path, smoothness: Mapping[str, np.ndarray], deviation:
             patch.set_alpha(0.5)
         ax.set_title(label, fontsize=10)
         ax.grid(alpha=0.3, axis="y")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_convergence(path: str | Path, histories: Mapping[str, np.ndarray], ylabel: str = "cost", reference: Mapping[str, float] | None = None, log: bool = True) -> Path:
@@ -134,8 +130,4 @@ def plot_convergence(path: str | Path, histories: Mapping[str, np.ndarray], ylab
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return _save(fig, path)

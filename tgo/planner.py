@@ -85,11 +85,12 @@ class SigmaStat(_Choice):
 
 @dataclasses.dataclass
 class Weights:
-    """θ = [λ_smooth, λ_obs, λ_demo, λ_man] of eq. 10."""
+    """θ = [λ_smooth, λ_obs, λ_demo, λ_man] of eq. 10. The defaults are the planar experiments'
+    (costs are integrals over t in [0, 1], lengths in metres)."""
 
     smooth: float = 1.0
-    obs: float = 1.0
-    demo: float = 1.0
+    obs: float = 1000.0
+    demo: float = 0.01
     man: float = 0.0
 
     def as_tensor(self, like: Tensor) -> Tensor:

@@ -156,35 +156,25 @@ def register() -> None:
     cs.store(group="weights", name="weights_schema", node=WeightsConfig)
 
 
-def _value(x):
-    return x.value if isinstance(x, enum.Enum) else x
+def _plain(node) -> dict:
+    """A config node (DictConfig or dataclass) as a dict of plain values (enums by value)."""
+    if dataclasses.is_dataclass(node):
+        items = {f.name: getattr(node, f.name) for f in dataclasses.fields(node)}
+    else:
+        from omegaconf import OmegaConf
+
+        items = OmegaConf.to_container(node, resolve=True)
+    return {k: (v.value if isinstance(v, enum.Enum) else v) for k, v in items.items()}
 
 
 def planner_config(cfg, method: str) -> PlannerConfig:
-    """A :class:`tgo.PlannerConfig` for ``method`` from an experiment config (DictConfig or dataclass)."""
-    opt, tp = cfg.optimizer, cfg.tgo
+    """A :class:`tgo.PlannerConfig` for ``method`` from an experiment config (DictConfig or
+    dataclass): the ``optimizer`` and ``tgo`` blocks map one to one onto its fields."""
     w = cfg.weights
     return PlannerConfig(
         method=method,
         weights=Weights(float(w.smooth), float(w.obs), float(w.demo), float(w.man)),
-        margin_scale=tp.margin_scale,
-        sigma=_value(tp.sigma),
-        min_margin=tp.min_margin,
         chomp_margin=cfg.chomp.margin,
-        k_w1=tp.k_w1,
-        k_w2=tp.k_w2,
-        metric_normalize=tp.metric_normalize,
-        metric_floor=tp.metric_floor,
-        iterations=opt.iterations,
-        step_size=opt.step_size,
-        max_step_size=opt.max_step_size,
-        step_growth=opt.step_growth,
-        backtrack=opt.backtrack,
-        max_backtracks=opt.max_backtracks,
-        armijo=opt.armijo,
-        tolerance=opt.tolerance,
-        subsamples=opt.subsamples,
-        check_resolution=opt.check_resolution,
-        gradient=_value(opt.gradient),
-        limit_iterations=opt.limit_iterations,
+        **_plain(cfg.optimizer),
+        **_plain(cfg.tgo),
     )
