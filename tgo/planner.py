@@ -298,15 +298,20 @@ class Planner:
             w = w * w.new_tensor([1.0, 1.0, 0.0, 0.0])
         return w
 
-    def build_terms(self, scene: Scene, guide, like: Tensor) -> list[CostTerm | None]:
-        """The four cost terms in :data:`TERM_NAMES` order (None where a term does not apply)."""
+    def build_terms(self, scene: Scene, guide, like: Tensor, weights: Tensor | None = None) -> list[CostTerm | None]:
+        """The four cost terms in :data:`TERM_NAMES` order (None where a term does not apply, or
+        where ``weights`` (B, 4) is zero for every problem)."""
         r, cfg = self.robot, self.config
         demo = None
         if guide is not None and cfg.method is Method.TGO:
             demo = DemonstrationCost(r, guide.mean_ee.to(like), guide.prec_ee.to(like), cfg.subsamples)
         obs = ObstacleCost(r, scene.to(device=like.device, dtype=like.dtype), self._margins(guide, like), cfg.subsamples)
         man = ManipulabilityCost(r) if cfg.method is Method.TGO else None
-        return [SmoothnessCost(), obs, demo, man]
+        terms = [SmoothnessCost(), obs, demo, man]
+        if weights is not None:
+            used = (weights > 0).any(0).tolist()
+            terms = [t if u else None for t, u in zip(terms, used)]
+        return terms
 
     def metric(self, guide, B: int, N: int, like: Tensor) -> BandedCholesky:
         """Factor of M over the interior waypoints: KᵀWK/dt (tgo) or KᵀK/dt (CHOMP)."""
@@ -323,7 +328,7 @@ class Planner:
         """Weighted total (B,), unweighted terms (B, 4) and the gradient (B, N, D) (rows 0 and
         N-1 zero) of the cost at ``traj``, from one FK pass."""
         use_autograd = grad and self.config.gradient is GradientSource.AUTOGRAD
-        active = [(i, t) for i, t in enumerate(terms) if t is not None and bool((weights[:, i] > 0).any())]
+        active = [(i, t) for i, t in enumerate(terms) if t is not None]
         need_kin = any(t.needs_kinematics and not isinstance(t, ManipulabilityCost) for _, t in active)
         with torch.enable_grad() if use_autograd else torch.no_grad():
             q = traj.detach().requires_grad_(use_autograd)
@@ -428,7 +433,7 @@ class Planner:
         if guide is not None and guide.mean_ee.shape[0] not in (1, B):
             raise ValueError(f"guide: expected a batch of 1 or {B} distributions, got {guide.mean_ee.shape[0]}")
         lam = self._weights(weights, B, like)
-        terms = self.build_terms(scene, guide, like)
+        terms = self.build_terms(scene, guide, like, lam)
         chol = self.metric(guide, B, N, like)
 
         # Steps of one iteration, on the problems still active (converged ones drop out):

@@ -4,6 +4,12 @@ One forward-kinematics pass gives every link frame; end-effector and body-point 
 their Jacobians and the vector-Jacobian products that cost gradients need all come from
 those frames, for joint configurations of any leading batch shape.
 
+Body spheres are given explicitly (a list of spheres/segments per link, or a YAML file of them)
+or derived automatically from a URDF's ``<collision>`` shapes (:meth:`BodySpheres.from_urdf`):
+spheres stay spheres, cylinders become chains of spheres, boxes are covered by a grid of
+spheres and meshes are covered through trimesh (voxels). Spheres on links that no joint moves
+(the base) are left out of the body: they cannot react to an obstacle.
+
 Example::
 
     import torch, tgo
@@ -11,14 +17,21 @@ Example::
     q = torch.zeros(4, 50, robot.dof, dtype=torch.float64)   # (B, N, D)
     x, J = robot.end_effector(q)                             # (B, N, P), (B, N, P, D)
     xb, Jb = robot.body_points(q)                            # (B, N, U, P), (B, N, U, P, D)
+
+    panda = tgo.Robot.builtin("panda")     # example-robot-data's panda_collision.urdf, 7 DOF
+    panda.num_body_points                  # spheres derived from the collision primitives
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import os
+import sys
+import xml.etree.ElementTree as ET
 from importlib import resources
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 import torch
@@ -28,12 +41,38 @@ from torch import Tensor
 import pytorch_kinematics as pk
 from pytorch_kinematics.urdf_parser_py.xml_reflection import core as _urdf_core
 
-__all__ = ["Robot", "BodySpheres", "KinematicState"]
+__all__ = [
+    "Robot",
+    "BodySpheres",
+    "KinematicState",
+    "CollisionShape",
+    "collision_shapes",
+    "fix_joints",
+    "find_example_robot_data",
+    "panda_urdf_path",
+    "PANDA_HOME",
+]
 
 # pytorch-kinematics' URDF parser prints a warning for every tag it does not know.
 _urdf_core.on_error = lambda message: None
 
-BUILTIN_ROBOTS = ("planar3",)
+BUILTIN_ROBOTS = ("planar3", "panda")
+
+# The Franka Panda of example-robot-data (BSD-3): only the 7 arm joints are degrees of freedom;
+# the two finger joints (prismatic, the second a mimic of the first) are fixed at
+# ``finger_opening`` metres each. The end effector is ``panda_hand_tcp``, the point between the
+# fingertips (the paper tracks its robot's middle finger).
+PANDA_SPEC = {
+    "name": "panda",
+    "urdf": "panda_description/urdf/panda_collision.urdf",
+    "end_effector": "panda_hand_tcp",
+    "ee_offset": (0.0, 0.0, 0.0),
+    "task_axes": (0, 1, 2),
+    "finger_joints": ("panda_finger_joint1", "panda_finger_joint2"),
+    "finger_opening": 0.01,
+}
+# A comfortable configuration (hand pointing down in front of the robot), radians.
+PANDA_HOME = (0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785398)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +124,377 @@ class BodySpheres:
             offsets.append(pts)
             radii += [float(entry["radius"])] * len(pts)
         return cls(tuple(links), np.concatenate(offsets, 0), np.asarray(radii))
+
+    @classmethod
+    def from_link_spheres(cls, mapping: Mapping[str, Sequence[dict]]) -> "BodySpheres":
+        """Build from ``{link: [entry, ...]}`` where each entry is ``{offset, radius}`` or a segment
+        ``{start, end, count, radius}`` (as in :meth:`from_spec`, without the ``link`` key)."""
+        spec = []
+        for link, entries in mapping.items():
+            if not isinstance(entries, (list, tuple)):
+                raise ValueError(f"body points: expected a list of spheres for link '{link}', got {type(entries).__name__}")
+            spec += [{**dict(e), "link": link} for e in entries]
+        if not spec:
+            raise ValueError("body points: expected at least one sphere, got an empty mapping")
+        return cls.from_spec(spec)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "BodySpheres":
+        """Read a YAML file: a list of :meth:`from_spec` entries, a dict with key ``body_points``
+        holding such a list, or a mapping ``{link: [spheres]}`` (:meth:`from_link_spheres`)."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"body points: YAML file not found: {path}")
+        spec = yaml.safe_load(path.read_text())
+        if isinstance(spec, dict) and "body_points" in spec:
+            spec = spec["body_points"]
+        if isinstance(spec, dict):
+            return cls.from_link_spheres(spec)
+        if isinstance(spec, list):
+            return cls.from_spec(spec)
+        raise ValueError(f"body points: {path}: expected a list of spheres or a mapping link -> spheres, got {type(spec).__name__}")
+
+    @classmethod
+    def from_urdf(
+        cls,
+        urdf: str,
+        links: Sequence[str] | None = None,
+        spacing: float = 0.5,
+        box_cells: int = 2,
+        mesh_pitch: float = 0.02,
+        base_dir: str | Path | None = None,
+        package_dirs: Mapping[str, str | Path] | None = None,
+        prune: bool = True,
+    ) -> "BodySpheres":
+        """Spheres covering every ``<collision>`` shape of a URDF (text), in link frames.
+
+        * ``sphere``: kept as is;
+        * ``cylinder`` (radius r, length L): a chain of n = ceil(L / (spacing·r)) spheres on the
+          axis at the centres of n equal slices, radius sqrt(r² + (L/2n)²), so every slice (and
+          thus the whole cylinder, caps included) lies inside its sphere;
+        * ``box``: a grid of cells (at most ``box_cells`` per unit of the smallest side along each
+          axis), one sphere per cell centred on it with the cell's half-diagonal as radius;
+        * ``mesh``: loaded with trimesh and covered by cubic voxels of side ``mesh_pitch``: a voxel
+          is kept if its centre is inside the mesh or within the half-diagonal of the surface, and
+          gets a sphere of the half-diagonal's radius (every point of the solid lies in such a
+          voxel). Mesh files are found relative to ``base_dir`` or through ``package_dirs``
+          (``package://name/...`` -> ``package_dirs[name]/...``).
+
+        ``links`` restricts the result to those links. With ``prune``, spheres that lie inside
+        another sphere of the same link are dropped. Links that cannot move are not dropped here
+        (:class:`Robot` does that)."""
+        if not spacing > 0:
+            raise ValueError(f"body points: expected spacing > 0, got {spacing}")
+        shapes = collision_shapes(urdf)
+        if links is not None:
+            shapes = [sh for sh in shapes if sh.link in set(links)]
+        out_links, centres, radii = [], [], []
+        for sh in shapes:
+            c, r = _cover_shape(sh, spacing, box_cells, mesh_pitch, base_dir, package_dirs)
+            out_links += [sh.link] * len(r)
+            centres.append(c)
+            radii.append(r)
+        if not out_links:
+            raise ValueError("body points: the URDF has no collision shapes" + (f" on links {list(links)}" if links else ""))
+        body = cls(tuple(out_links), np.concatenate(centres, 0), np.concatenate(radii, 0))
+        return body.pruned() if prune else body
+
+    def pruned(self, tol: float = 1e-9) -> "BodySpheres":
+        """Drop spheres contained in another sphere of the same link (the first of equal ones stays)."""
+        keep = np.ones(len(self.links), dtype=bool)
+        links = np.asarray(self.links)
+        for link in dict.fromkeys(self.links):
+            idx = np.flatnonzero(links == link)
+            c, r = self.offsets[idx], self.radii[idx]
+            dist = np.linalg.norm(c[:, None] - c[None], axis=-1)
+            inside = dist + r[:, None] <= r[None, :] + tol  # [i, j]: sphere i inside sphere j
+            np.fill_diagonal(inside, False)
+            for a in range(len(idx)):
+                for b in np.flatnonzero(inside[a]):
+                    # i inside j: drop i, unless they are equal and i comes first
+                    equal = inside[b, a]
+                    if keep[idx[b]] and not (equal and a < b):
+                        keep[idx[a]] = False
+                        break
+        return self.subset(keep)
+
+    def subset(self, mask) -> "BodySpheres":
+        """The spheres selected by a boolean mask (U,) or index array."""
+        idx = np.arange(len(self.links))[np.asarray(mask)]
+        return BodySpheres(tuple(self.links[i] for i in idx), self.offsets[idx], self.radii[idx])
+
+    def replace_links(self, other: "BodySpheres") -> "BodySpheres":
+        """These spheres with every link that ``other`` names replaced by ``other``'s spheres."""
+        mine = [i for i, l in enumerate(self.links) if l not in set(other.links)]
+        kept = self.subset(np.asarray(mine, dtype=np.int64))
+        return BodySpheres(
+            kept.links + other.links, np.concatenate([kept.offsets, other.offsets]), np.concatenate([kept.radii, other.radii])
+        )
+
+    def to_spec(self) -> dict[str, list[dict]]:
+        """``{link: [{offset, radius}, ...]}``, the YAML override format of :meth:`load`."""
+        out: dict[str, list[dict]] = {}
+        for l, o, r in zip(self.links, self.offsets, self.radii):
+            out.setdefault(l, []).append({"offset": [float(v) for v in o], "radius": float(r)})
+        return out
+
+
+# ---------------------------------------------------------------------- URDF collision geometry
+@dataclasses.dataclass(frozen=True)
+class CollisionShape:
+    """One ``<collision>`` element: ``kind`` in sphere/cylinder/box/mesh, ``transform`` (4, 4) of
+    the shape in its link's frame, and its parameters (``radius``, ``length``, ``size``,
+    ``filename``, ``scale``). Cylinders are along the shape's z axis, centred at its origin."""
+
+    link: str
+    kind: str
+    transform: np.ndarray
+    params: dict
+
+
+def _floats(text: str | None, default: Sequence[float]) -> np.ndarray:
+    if text is None:
+        return np.asarray(default, dtype=np.float64)
+    return np.asarray([float(v) for v in text.split()], dtype=np.float64)
+
+
+def rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
+    """URDF roll-pitch-yaw -> rotation matrix R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def matrix_rpy(R: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rpy_matrix` (pitch in [-π/2, π/2])."""
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    if abs(math.cos(pitch)) > 1e-9:
+        roll = math.atan2(R[2, 1], R[2, 2])
+        yaw = math.atan2(R[1, 0], R[0, 0])
+    else:  # gimbal lock: put everything into yaw
+        roll = 0.0
+        yaw = math.atan2(-R[0, 1], R[1, 1])
+    return np.array([roll, pitch, yaw])
+
+
+def _origin(elem) -> np.ndarray:
+    T = np.eye(4)
+    o = elem.find("origin") if elem is not None else None
+    if o is not None:
+        T[:3, :3] = rpy_matrix(_floats(o.get("rpy"), (0, 0, 0)))
+        T[:3, 3] = _floats(o.get("xyz"), (0, 0, 0))
+    return T
+
+
+def _parse_urdf(urdf: str):
+    try:
+        return ET.fromstring(urdf)
+    except ET.ParseError as exc:
+        raise ValueError(f"robot: could not parse URDF: {exc}") from exc
+
+
+def collision_shapes(urdf: str) -> list[CollisionShape]:
+    """Every ``<collision>`` shape of a URDF given as text, in document order."""
+    root = _parse_urdf(urdf)
+    shapes = []
+    for link in root.findall("link"):
+        name = link.get("name")
+        for col in link.findall("collision"):
+            geom = col.find("geometry")
+            if geom is None or len(geom) == 0:
+                continue
+            g = geom[0]
+            T = _origin(col)
+            if g.tag == "sphere":
+                params = {"radius": float(g.get("radius"))}
+            elif g.tag == "cylinder":
+                params = {"radius": float(g.get("radius")), "length": float(g.get("length"))}
+            elif g.tag == "box":
+                params = {"size": _floats(g.get("size"), (0, 0, 0))}
+            elif g.tag == "mesh":
+                params = {"filename": g.get("filename"), "scale": _floats(g.get("scale"), (1, 1, 1))}
+            else:
+                raise ValueError(f"robot: link '{name}': unsupported collision geometry <{g.tag}>")
+            shapes.append(CollisionShape(name, g.tag, T, params))
+    return shapes
+
+
+def _resolve_mesh(filename: str, base_dir, package_dirs) -> Path:
+    if filename.startswith("package://"):
+        pkg, _, rest = filename[len("package://") :].partition("/")
+        roots = []
+        if package_dirs and pkg in package_dirs:
+            roots.append(Path(package_dirs[pkg]))
+        if pkg == "example-robot-data":
+            try:
+                roots.append(find_example_robot_data())
+            except ValueError:
+                pass
+        if base_dir is not None:  # a package folder above the URDF
+            for parent in [Path(base_dir), *Path(base_dir).parents]:
+                if parent.name == pkg:
+                    roots.append(parent)
+        for root in roots:
+            if (root / rest).is_file():
+                return root / rest
+        raise ValueError(f"robot: mesh '{filename}' not found (package '{pkg}'); pass package_dirs={{'{pkg}': path}}")
+    if filename.startswith("file://"):
+        filename = filename[len("file://") :]
+    path = Path(filename)
+    if not path.is_absolute() and base_dir is not None:
+        path = Path(base_dir) / path
+    if not path.is_file():
+        raise ValueError(f"robot: mesh file not found: {path}")
+    return path
+
+
+def _cover_shape(sh: CollisionShape, spacing, box_cells, mesh_pitch, base_dir, package_dirs) -> tuple[np.ndarray, np.ndarray]:
+    """Sphere centres (n, 3) in the link frame and radii (n,) covering one collision shape."""
+    if sh.kind == "sphere":
+        local, radii = np.zeros((1, 3)), np.array([sh.params["radius"]])
+    elif sh.kind == "cylinder":
+        r, L = sh.params["radius"], sh.params["length"]
+        n = max(1, int(math.ceil(L / (spacing * r) - 1e-9))) if r > 0 else 1
+        z = -L / 2 + (np.arange(n) + 0.5) * L / n
+        local = np.stack([np.zeros(n), np.zeros(n), z], 1)
+        radii = np.full(n, math.sqrt(r * r + (L / (2 * n)) ** 2))
+    elif sh.kind == "box":
+        size = np.abs(sh.params["size"])
+        cell = max(size.min(), 1e-9) / max(int(box_cells), 1)
+        cell = max(cell, size.max() / 16)  # at most 16 cells along any axis
+        counts = np.maximum(1, np.ceil(size / cell - 1e-9)).astype(int)
+        axes = [(-s / 2 + (np.arange(k) + 0.5) * s / k) for s, k in zip(size, counts)]
+        local = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+        radii = np.full(len(local), 0.5 * float(np.linalg.norm(size / counts)))
+    elif sh.kind == "mesh":
+        import trimesh
+
+        path = _resolve_mesh(sh.params["filename"], base_dir, package_dirs)
+        mesh = trimesh.load(str(path), force="mesh")
+        mesh.apply_scale(sh.params["scale"]) if np.allclose(sh.params["scale"], sh.params["scale"][0]) else mesh.apply_transform(
+            np.diag([*sh.params["scale"], 1.0])
+        )
+        local, radii = mesh_spheres(mesh, mesh_pitch)
+    else:  # pragma: no cover - collision_shapes rejects others
+        raise ValueError(f"robot: unsupported collision shape '{sh.kind}'")
+    centres = local @ sh.transform[:3, :3].T + sh.transform[:3, 3]
+    return centres, radii
+
+
+def mesh_spheres(mesh, pitch: float) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres (centres (n, 3), radii (n,)) covering a trimesh mesh: cubic voxels of side
+    ``pitch`` whose centre is inside the mesh or within the voxel's half-diagonal of its surface,
+    each with a sphere of that half-diagonal's radius. For a mesh that is not watertight only the
+    surface is covered."""
+    import trimesh
+
+    if not pitch > 0:
+        raise ValueError(f"mesh spheres: expected pitch > 0, got {pitch}")
+    half = pitch * math.sqrt(3.0) / 2
+    lo, hi = mesh.bounds
+    axes = [np.arange(a - pitch / 2, b + pitch, pitch) for a, b in zip(lo, hi)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    _, dist, _ = trimesh.proximity.closest_point(mesh, grid)
+    keep = dist <= half
+    if mesh.is_watertight:
+        keep |= mesh.contains(grid)
+    centres = grid[keep]
+    return centres, np.full(len(centres), half)
+
+
+def fix_joints(urdf: str, values: Mapping[str, float]) -> str:
+    """The URDF text with the named joints turned into fixed joints at ``values`` (m or rad):
+    the joint motion is folded into the joint's origin; ``<mimic>`` joints of a fixed joint
+    are fixed as well (at multiplier·value + offset)."""
+    root = _parse_urdf(urdf)
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    values = dict(values)
+    for name in values:
+        if name not in joints:
+            raise ValueError(f"robot: cannot fix unknown joint '{name}', expected one of {sorted(joints)}")
+    for name, j in joints.items():  # mimics of fixed joints
+        m = j.find("mimic")
+        if m is not None and m.get("joint") in values and name not in values:
+            values[name] = float(m.get("multiplier", 1.0)) * values[m.get("joint")] + float(m.get("offset", 0.0))
+    for name, v in values.items():
+        j = joints[name]
+        kind = j.get("type")
+        T = _origin(j)
+        axis = _floats(j.find("axis").get("xyz") if j.find("axis") is not None else None, (1, 0, 0))
+        axis = axis / np.linalg.norm(axis)
+        if kind == "prismatic":
+            T[:3, 3] = T[:3, 3] + T[:3, :3] @ axis * v
+        elif kind in ("revolute", "continuous"):
+            K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+            R = np.eye(3) + math.sin(v) * K + (1 - math.cos(v)) * K @ K
+            T[:3, :3] = T[:3, :3] @ R
+        elif kind != "fixed":
+            raise ValueError(f"robot: cannot fix joint '{name}' of type '{kind}'")
+        j.set("type", "fixed")
+        for tag in ("axis", "limit", "mimic", "safety_controller", "dynamics", "calibration", "origin"):
+            for e in j.findall(tag):
+                j.remove(e)
+        o = ET.SubElement(j, "origin")
+        o.set("xyz", " ".join(repr(float(x)) for x in T[:3, 3]))
+        o.set("rpy", " ".join(repr(float(x)) for x in matrix_rpy(T[:3, :3])))
+    return ET.tostring(root, encoding="unicode")
+
+
+# ---------------------------------------------------------------------- example-robot-data
+def find_example_robot_data() -> Path:
+    """The ``share/example-robot-data`` folder of the ``example-robot-data`` package (its
+    ``robots/`` holds the URDFs). Looked up, in order, in ``$TGO_EXAMPLE_ROBOT_DATA``, the
+    installed distribution's file list, and ``cmeel.prefix/share/example-robot-data`` under every
+    site-packages folder; raises ValueError with the install command if none is found."""
+    tried = []
+    env = os.environ.get("TGO_EXAMPLE_ROBOT_DATA")
+    candidates: list[Path] = [Path(env)] if env else []
+    try:
+        from importlib import metadata
+
+        dist = metadata.distribution("example-robot-data")
+        for f in dist.files or ():
+            parts = Path(str(f)).parts
+            if "example-robot-data" in parts and "robots" in parts:
+                i = parts.index("example-robot-data")
+                candidates.append(Path(dist.locate_file(Path(*parts[: i + 1]))))
+                break
+    except Exception:  # not installed, or no RECORD
+        pass
+    import site
+    import sysconfig
+
+    dirs = [sysconfig.get_paths().get(k) for k in ("purelib", "platlib")] + list(sys.path)
+    try:
+        dirs += site.getsitepackages() + [site.getusersitepackages()]
+    except Exception:
+        pass
+    for d in dirs:
+        if d:
+            candidates.append(Path(d) / "cmeel.prefix" / "share" / "example-robot-data")
+    for c in candidates:
+        tried.append(str(c))
+        if (c / "robots").is_dir():
+            return c
+    raise ValueError(
+        "robot 'panda': the example-robot-data package was not found (looked in "
+        f"{', '.join(dict.fromkeys(tried)) or 'nothing'}); install it with `pip install example-robot-data` "
+        "or set TGO_EXAMPLE_ROBOT_DATA to the folder that holds its robots/"
+    )
+
+
+def panda_urdf_path() -> Path:
+    """Path of example-robot-data's ``panda_collision.urdf`` (collision shapes are primitives)."""
+    path = find_example_robot_data() / "robots" / PANDA_SPEC["urdf"]
+    if not path.is_file():
+        raise ValueError(f"robot 'panda': {path} is missing from the example-robot-data installation")
+    return path
 
 
 @dataclasses.dataclass
@@ -166,6 +576,15 @@ class Robot:
         for link in (end_effector, *body.links):
             if link not in chain.frame_to_idx:
                 raise ValueError(f"robot '{name}': unknown link '{link}', expected one of {self.link_names}")
+        # Links that no joint moves (the base) are left out of the body: their spheres would add
+        # a constant to the obstacle cost and could never be moved out of a collision.
+        moving = chain._dof_ancestor_mask.any(0)  # (F,) frame has a movable ancestor joint
+        self.static_links = tuple(l for l in self.link_names if not bool(moving[chain.frame_to_idx[l]]))
+        keep = np.array([bool(moving[chain.frame_to_idx[l]]) for l in body.links], dtype=bool)
+        if body.links and not keep.any():
+            raise ValueError(f"robot '{name}': every body sphere is on a link that cannot move ({sorted(set(body.links))})")
+        if not keep.all():
+            body = body.subset(keep)
         task_axes = tuple(int(a) for a in task_axes)
         if not task_axes or any(a not in (0, 1, 2) for a in task_axes) or len(set(task_axes)) != len(task_axes):
             raise ValueError(f"robot '{name}': expected task_axes as distinct values in (0, 1, 2), got {task_axes}")
@@ -202,29 +621,44 @@ class Robot:
         task_axes: Sequence[int] = (0, 1, 2),
         ee_offset: Sequence[float] = (0.0, 0.0, 0.0),
         name: str | None = None,
+        fixed_joints: Mapping[str, float] | None = None,
+        sphere_options: Mapping | None = None,
     ) -> "Robot":
         """Load a URDF file. ``body_points`` is a :class:`BodySpheres`, a list of entries for
-        :meth:`BodySpheres.from_spec`, or a YAML file holding such a list (or a dict with key
-        ``body_points``). Without body points the end effector alone is checked for collision."""
+        :meth:`BodySpheres.from_spec`, a YAML file (see :meth:`BodySpheres.load`), or ``"auto"``:
+        spheres derived from the URDF's collision shapes (:meth:`BodySpheres.from_urdf`, with
+        ``sphere_options``; meshes are looked up relative to the URDF). Without body points the
+        end effector alone is checked for collision. ``fixed_joints`` ``{joint: value}`` turns
+        joints into fixed ones (:func:`fix_joints`), e.g. a gripper's fingers."""
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"robot: URDF file not found: {path}")
-        if isinstance(body_points, (str, Path)):
-            spec = yaml.safe_load(Path(body_points).read_text())
-            body_points = spec["body_points"] if isinstance(spec, dict) else spec
-        if body_points is None:
+        urdf = path.read_text()
+        if fixed_joints:
+            urdf = fix_joints(urdf, fixed_joints)
+        if isinstance(body_points, str) and body_points == "auto":
+            body = BodySpheres.from_urdf(urdf, base_dir=path.parent, **dict(sphere_options or {}))
+        elif isinstance(body_points, (str, Path)):
+            body = BodySpheres.load(body_points)
+        elif body_points is None:
             body = BodySpheres((end_effector,), np.zeros((1, 3)), np.zeros(1))
         elif isinstance(body_points, BodySpheres):
             body = body_points
         else:
             body = BodySpheres.from_spec(body_points)
-        return cls(path.read_text(), end_effector, body, task_axes, ee_offset, name or path.stem)
+        return cls(urdf, end_effector, body, task_axes, ee_offset, name or path.stem)
 
     @classmethod
-    def builtin(cls, name: str) -> "Robot":
-        """A robot shipped with tgo: ``"planar3"``."""
+    def builtin(cls, name: str, **options) -> "Robot":
+        """A robot shipped with tgo or found offline: ``"planar3"`` (tgo/robots) or ``"panda"``
+        (the Franka Panda of the ``example-robot-data`` package, see :meth:`panda`; ``options``
+        go there)."""
         if name not in BUILTIN_ROBOTS:
             raise ValueError(f"robot: unknown built-in robot '{name}', expected one of {list(BUILTIN_ROBOTS)}")
+        if name == "panda":
+            return cls.panda(**options)
+        if options:
+            raise ValueError(f"robot '{name}': unexpected options {sorted(options)}")
         root = resources.files("tgo") / "robots"
         spec = yaml.safe_load((root / f"{name}.yaml").read_text())
         body = BodySpheres.from_spec(spec["body_points"])
@@ -235,6 +669,46 @@ class Robot:
             spec.get("task_axes", (0, 1, 2)),
             spec.get("ee_offset", (0.0, 0.0, 0.0)),
             spec.get("name", name),
+        )
+
+    @classmethod
+    def panda(
+        cls,
+        body_points: str | Path | BodySpheres | None = None,
+        finger_opening: float | None = None,
+        end_effector: str | None = None,
+        ee_offset: Sequence[float] | None = None,
+        sphere_options: Mapping | None = None,
+    ) -> "Robot":
+        """The Franka Panda from example-robot-data's ``panda_collision.urdf`` (offline).
+
+        The 7 arm joints are the degrees of freedom; the finger joints are fixed at
+        ``finger_opening`` (m per finger, default 0.01). Body spheres come from the collision
+        primitives (:meth:`BodySpheres.from_urdf`, ``sphere_options``); the base ``panda_link0``
+        cannot move and is left out. ``body_points`` overrides them: a YAML file or
+        :class:`BodySpheres`; a YAML mapping ``{link: [spheres]}`` replaces the spheres of the
+        links it names and keeps the others, a YAML list replaces all of them."""
+        spec = PANDA_SPEC
+        path = panda_urdf_path()
+        opening = spec["finger_opening"] if finger_opening is None else float(finger_opening)
+        if not 0.0 <= opening <= 0.04:
+            raise ValueError(f"robot 'panda': expected finger_opening in [0, 0.04] m, got {opening}")
+        urdf = fix_joints(path.read_text(), {j: opening for j in spec["finger_joints"]})
+        body = BodySpheres.from_urdf(urdf, base_dir=path.parent, **dict(sphere_options or {}))
+        if isinstance(body_points, BodySpheres):
+            body = body_points
+        elif body_points is not None:
+            raw = yaml.safe_load(Path(body_points).read_text()) if Path(body_points).is_file() else None
+            override = BodySpheres.load(body_points)
+            per_link = isinstance(raw, dict) and "body_points" not in raw
+            body = body.replace_links(override) if per_link else override
+        return cls(
+            urdf,
+            end_effector or spec["end_effector"],
+            body,
+            spec["task_axes"],
+            spec["ee_offset"] if ee_offset is None else ee_offset,
+            spec["name"],
         )
 
     def __repr__(self) -> str:

@@ -1,8 +1,9 @@
 """Obstacle scenes with analytic signed distances, batched over problems.
 
 A :class:`Scene` holds primitive obstacles grouped by type. Every type has a signed-distance
-function in :data:`SDF_FUNCTIONS` (the dispatch table): new shapes (boxes, cylinders,
-point-cloud sphere sets) are added there without touching the planner.
+function in :data:`SDF_FUNCTIONS` (the dispatch table): ``sphere`` (also the sphere sets made
+from point clouds, :meth:`Scene.from_points`), ``box`` (oriented boxes, 2-D or 3-D) and
+``cylinder`` (3-D, any axis); new shapes are added there without touching the planner.
 
 Example::
 
@@ -10,11 +11,17 @@ Example::
     scene = tgo.Scene.spheres(torch.tensor([[0.6, 0.4]]), torch.tensor([0.1]))   # 2-D
     d, grad = scene.signed_distance(torch.zeros(1, 5, 2))                        # (1, 5), (1, 5, 2)
     batch = tgo.Scene.stack([scene, tgo.Scene.spheres(torch.tensor([[0., 1.]]), torch.tensor([0.2]))])
+
+    box = tgo.Scene.boxes([[0.5, 0.0, 0.1]], [[0.05, 0.1, 0.1]])                 # axis-aligned
+    can = tgo.Scene.cylinders([[0.5, 0.2, 0.06]], radii=[0.033], half_lengths=[0.06])
+    cloud = tgo.Scene.from_points(points, resolution=0.02)                      # voxel spheres
+    scene3d = tgo.Scene.merge([box, can, cloud])
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Callable, Sequence
 
 import torch
@@ -23,6 +30,8 @@ from torch import Tensor
 __all__ = ["Scene", "SDF_FUNCTIONS", "FAR"]
 
 FAR = 1.0e6  # distance reported where a scene has no obstacle (m); finite so costs never see inf
+CHUNK_ELEMENTS = 1 << 22  # B·Q·K distances evaluated at once by the SDFs of large primitive sets
+EXACT_SPHERES = 64  # up to this many spheres the sphere SDF compares exact distances directly
 
 
 def _sphere_sdf(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
@@ -42,10 +51,171 @@ def _sphere_sdf(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor, Tens
     return d, grad
 
 
+def _gather(params: dict[str, Tensor], k: Tensor) -> dict[str, Tensor]:
+    """Parameters (B, K, ...) of the primitives ``k`` (B, Q) -> (B, Q, ...)."""
+    out = {}
+    for name, t in params.items():
+        idx = k.reshape(*k.shape, *([1] * (t.ndim - 2))).expand(*k.shape, *t.shape[2:])
+        out[name] = torch.gather(t, 1, idx)
+    return out
+
+
+def _nearest(points: Tensor, params: dict[str, Tensor], all_dist, one) -> tuple[Tensor, Tensor]:
+    """Shared driver: ``all_dist(points (B, q, P), params) -> (B, q, K)`` distances to every
+    primitive, evaluated in chunks of the points; then ``one(points, gathered params)`` gives the
+    exact distance and gradient to the nearest one. Invalid (padding) primitives are ignored;
+    where none is valid the distance is FAR and the gradient 0."""
+    B, Q, P = points.shape
+    valid = params["valid"]
+    K = valid.shape[1]
+    if K == 0 or Q == 0:
+        return points.new_full((B, Q), FAR), torch.zeros_like(points)
+    step = max(1, CHUNK_ELEMENTS // max(B * K, 1))
+    ks = []
+    for i in range(0, Q, step):
+        dk = all_dist(points[:, i : i + step], params)  # (B, q, K)
+        dk = torch.where(valid[:, None, :], dk, torch.full_like(dk, FAR))
+        ks.append(dk.argmin(-1))
+    k = torch.cat(ks, 1)  # (B, Q)
+    near = _gather(params, k)
+    d, grad = one(points, near)
+    has = near["valid"]
+    d = torch.where(has, d, torch.full_like(d, FAR))
+    grad = torch.where(has[..., None], grad, torch.zeros_like(grad))
+    return d, grad
+
+
+def _sphere_sdf_large(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+    """Sphere sets with many members (point clouds). The nearest sphere is searched with
+    ``torch.cdist`` in float32 (in chunks of the points, no (B, Q, K, P) tensor), then its distance
+    and gradient are evaluated exactly in the points' dtype. Where two spheres are within float32
+    round-off (~1e-6 m) of each other either may be picked, which changes d by at most that."""
+    centers, radii, valid = params["centers"], params["radii"], params["valid"]
+    B, Q, P = points.shape
+    K = valid.shape[1]
+    if K == 0 or Q == 0:
+        return points.new_full((B, Q), FAR), torch.zeros_like(points)
+    low = torch.float32 if points.dtype == torch.float64 else points.dtype
+    c32, r32 = centers.to(low), radii.to(low)[:, None, :]
+    all_valid = bool(valid.all())
+    step = max(1, CHUNK_ELEMENTS // max(B * K, 1))
+    ks = []
+    for i in range(0, Q, step):
+        dk = torch.cdist(points[:, i : i + step].to(low), c32).sub_(r32)
+        if not all_valid:
+            dk.masked_fill_(~valid[:, None, :], float("inf"))
+        ks.append(dk.argmin(-1))
+    near = _gather(params, torch.cat(ks, 1))
+    diff = points - near["centers"]
+    norm = torch.linalg.vector_norm(diff, dim=-1)
+    d, grad = norm - near["radii"], diff / norm.clamp_min(1e-12)[..., None]
+    has = near["valid"]
+    d = torch.where(has, d, torch.full_like(d, FAR))
+    grad = torch.where(has[..., None], grad, torch.zeros_like(grad))
+    return d, grad
+
+
+def _box_sdf(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+    """Signed distance to the nearest of K oriented boxes (rectangles in 2-D).
+
+    points (B, Q, P); params: ``centers`` (B, K, P), ``half_sizes`` (B, K, P) > 0, ``rotations``
+    (B, K, P, P) whose columns are the box axes in the world frame, ``valid`` (B, K).
+    With local coordinates p = Rᵀ(x − c) and q = |p| − h: d = ‖max(q, 0)‖ + min(maxᵢ qᵢ, 0);
+    the gradient is R·(sign(p)·max(q, 0))/‖max(q, 0)‖ outside and R·sign(pᵢ)eᵢ (i = argmax q)
+    inside."""
+
+    def all_dist(x, p):
+        local = torch.einsum("bqkp,bkpr->bqkr", x[:, :, None, :] - p["centers"][:, None], p["rotations"])
+        q = local.abs() - p["half_sizes"][:, None]
+        return torch.linalg.vector_norm(q.clamp_min(0), dim=-1) + q.amax(-1).clamp_max(0)
+
+    def one(x, p):
+        R = p["rotations"]  # (B, Q, P, P)
+        local = torch.einsum("bqp,bqpr->bqr", x - p["centers"], R)
+        sign = torch.where(local < 0, -torch.ones_like(local), torch.ones_like(local))
+        q = local.abs() - p["half_sizes"]
+        qpos = q.clamp_min(0)
+        out = torch.linalg.vector_norm(qpos, dim=-1)
+        qmax, imax = q.max(-1)
+        d = out + qmax.clamp_max(0)
+        g_out = sign * qpos / out.clamp_min(1e-300)[..., None]
+        g_in = sign * torch.nn.functional.one_hot(imax, q.shape[-1]).to(q)
+        g_local = torch.where((out > 0)[..., None], g_out, g_in)
+        return d, torch.einsum("bqpr,bqr->bqp", R, g_local)
+
+    return _nearest(points, params, all_dist, one)
+
+
+def _cylinder_sdf(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+    """Signed distance to the nearest of K solid cylinders (3-D).
+
+    params: ``centers`` (B, K, 3) (midpoint of the axis), ``axes`` (B, K, 3) unit axis
+    directions, ``radii`` (B, K), ``half_lengths`` (B, K), ``valid`` (B, K). With a = (x − c)·u,
+    ρ = ‖(x − c) − a·u‖ and q = (ρ − r, |a| − h): d = ‖max(q, 0)‖ + min(max(q), 0); the gradient
+    combines the radial direction ρ̂ and sign(a)·u the same way as for a box."""
+
+    def split(x, c, u):
+        v = x - c
+        a = (v * u).sum(-1)
+        radial = v - a[..., None] * u
+        return a, radial, torch.linalg.vector_norm(radial, dim=-1)
+
+    def all_dist(x, p):
+        a, _, rho = split(x[:, :, None, :], p["centers"][:, None], p["axes"][:, None])
+        q1, q2 = rho - p["radii"][:, None], a.abs() - p["half_lengths"][:, None]
+        return torch.sqrt(q1.clamp_min(0).pow(2) + q2.clamp_min(0).pow(2)) + torch.maximum(q1, q2).clamp_max(0)
+
+    def one(x, p):
+        u = p["axes"]
+        a, radial, rho = split(x, p["centers"], u)
+        q1, q2 = rho - p["radii"], a.abs() - p["half_lengths"]
+        # radial unit vector; on the axis any direction perpendicular to u will do
+        helper = torch.where((u[..., :1].abs() < 0.9), torch.tensor([1.0, 0.0, 0.0], dtype=u.dtype, device=u.device).expand_as(u),
+                             torch.tensor([0.0, 1.0, 0.0], dtype=u.dtype, device=u.device).expand_as(u))
+        perp = torch.linalg.cross(u, helper, dim=-1)
+        perp = perp / torch.linalg.vector_norm(perp, dim=-1, keepdim=True)
+        rhat = torch.where((rho > 1e-12)[..., None], radial / rho.clamp_min(1e-12)[..., None], perp)
+        sa = torch.where(a < 0, -torch.ones_like(a), torch.ones_like(a))[..., None] * u
+        p1, p2 = q1.clamp_min(0), q2.clamp_min(0)
+        out = torch.sqrt(p1.pow(2) + p2.pow(2))
+        d = out + torch.maximum(q1, q2).clamp_max(0)
+        g_out = (p1[..., None] * rhat + p2[..., None] * sa) / out.clamp_min(1e-300)[..., None]
+        g_in = torch.where((q1 >= q2)[..., None], rhat, sa)
+        return d, torch.where((out > 0)[..., None], g_out, g_in)
+
+    if points.shape[-1] != 3:
+        raise ValueError(f"scene: cylinders need 3-D points, got {points.shape[-1]}-D")
+    return _nearest(points, params, all_dist, one)
+
+
+def _sphere_dispatch(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+    if params["valid"].shape[1] > EXACT_SPHERES:
+        return _sphere_sdf_large(points, params)
+    return _sphere_sdf(points, params)
+
+
 # Dispatch table: primitive type -> signed-distance function(points, params) -> (d, grad).
 SDF_FUNCTIONS: dict[str, Callable[[Tensor, dict[str, Tensor]], tuple[Tensor, Tensor]]] = {
-    "sphere": _sphere_sdf,
+    "sphere": _sphere_dispatch,
+    "box": _box_sdf,
+    "cylinder": _cylinder_sdf,
 }
+
+
+def _as_float(x, like: Tensor | None = None) -> Tensor:
+    t = torch.as_tensor(x) if like is None else torch.as_tensor(x, dtype=like.dtype, device=like.device)
+    if not t.is_floating_point():
+        t = t.to(torch.float64)
+    return t
+
+
+def _batched(t: Tensor, ndim: int, what: str) -> Tensor:
+    """(K, ...) -> (1, K, ...); (B, K, ...) unchanged."""
+    if t.ndim == ndim - 1:
+        t = t[None]
+    if t.ndim != ndim:
+        raise ValueError(f"scene: expected {what} with {ndim - 1} or {ndim} dimensions, got shape {tuple(t.shape)}")
+    return t
 
 
 @dataclasses.dataclass
@@ -90,6 +260,89 @@ class Scene:
             raise ValueError(f"scene: expected sphere radii >= 0, got min {radii.min().item():.4g}")
         valid = torch.ones(radii.shape, dtype=torch.bool, device=radii.device)
         return cls({"sphere": {"centers": centers, "radii": radii, "valid": valid}}, centers.shape[-1])
+
+    @classmethod
+    def boxes(cls, centers, half_sizes, rotations=None) -> "Scene":
+        """Oriented boxes: centers (K, P) or (B, K, P), half_sizes (K, P) or (B, K, P) > 0,
+        rotations (K, P, P) or (B, K, P, P) whose columns are the box axes (identity if None)."""
+        c = _batched(_as_float(centers), 3, "box centers (K, P)")
+        h = _batched(_as_float(half_sizes, c), 3, "box half_sizes (K, P)")
+        P = c.shape[-1]
+        if P not in (2, 3) or h.shape != c.shape:
+            raise ValueError(f"scene: expected box centers and half_sizes of one shape (B, K, P) with P in (2, 3), got {tuple(c.shape)}, {tuple(h.shape)}")
+        if rotations is None:
+            R = torch.eye(P, dtype=c.dtype, device=c.device).expand(*c.shape[:2], P, P).clone()
+        else:
+            R = _batched(_as_float(rotations, c), 4, "box rotations (K, P, P)")
+        if R.shape != (*c.shape, P):
+            raise ValueError(f"scene: expected box rotations of shape {(*c.shape, P)}, got {tuple(R.shape)}")
+        eye = torch.eye(P, dtype=R.dtype, device=R.device)
+        if R.numel() and (R.transpose(-1, -2) @ R - eye).abs().max() > 1e-6:
+            raise ValueError("scene: expected orthonormal box rotations")
+        if not (torch.isfinite(c).all() and torch.isfinite(h).all()) or (h <= 0).any():
+            raise ValueError("scene: expected finite box centers and half_sizes > 0")
+        valid = torch.ones(c.shape[:2], dtype=torch.bool, device=c.device)
+        return cls({"box": {"centers": c, "half_sizes": h, "rotations": R, "valid": valid}}, P)
+
+    @classmethod
+    def cylinders(cls, centers, radii, half_lengths, axes=None) -> "Scene":
+        """Solid cylinders (3-D): centers (K, 3) or (B, K, 3) (axis midpoints), radii and
+        half_lengths (K,) or (B, K), axes (K, 3) or (B, K, 3) (normalized; +z if None)."""
+        c = _batched(_as_float(centers), 3, "cylinder centers (K, 3)")
+        if c.shape[-1] != 3:
+            raise ValueError(f"scene: expected cylinder centers (K, 3) or (B, K, 3), got {tuple(c.shape)}")
+        r = _batched(_as_float(radii, c), 2, "cylinder radii (K,)")
+        hl = _batched(_as_float(half_lengths, c), 2, "cylinder half_lengths (K,)")
+        if axes is None:
+            u = c.new_zeros(c.shape)
+            u[..., 2] = 1.0
+        else:
+            u = _batched(_as_float(axes, c), 3, "cylinder axes (K, 3)")
+        if r.shape != c.shape[:2] or hl.shape != c.shape[:2] or u.shape != c.shape:
+            raise ValueError(
+                f"scene: expected cylinder radii/half_lengths {tuple(c.shape[:2])} and axes {tuple(c.shape)}, "
+                f"got {tuple(r.shape)}, {tuple(hl.shape)}, {tuple(u.shape)}"
+            )
+        norm = torch.linalg.vector_norm(u, dim=-1, keepdim=True)
+        if (norm <= 0).any() or (r <= 0).any() or (hl <= 0).any():
+            raise ValueError("scene: expected nonzero cylinder axes and radii, half_lengths > 0")
+        valid = torch.ones(c.shape[:2], dtype=torch.bool, device=c.device)
+        prims = {"centers": c, "axes": u / norm, "radii": r, "half_lengths": hl, "valid": valid}
+        return cls({"cylinder": prims}, 3)
+
+    @classmethod
+    def from_points(cls, points, resolution: float, radius: float | None = None, padding: float = 0.0) -> "Scene":
+        """A sphere set covering a point cloud (K, P) by the voxel method of
+        :func:`tgo.pointcloud.voxel_spheres` (``resolution`` = voxel side, m)."""
+        from .pointcloud import voxel_spheres
+
+        pts = points.detach().cpu().numpy() if isinstance(points, Tensor) else points
+        centers, radii = voxel_spheres(pts, resolution, radius=radius, padding=padding)
+        dtype = points.dtype if isinstance(points, Tensor) and points.is_floating_point() else torch.float64
+        return cls.spheres(torch.as_tensor(centers, dtype=dtype), torch.as_tensor(radii, dtype=dtype))
+
+    @staticmethod
+    def merge(scenes: Sequence["Scene"]) -> "Scene":
+        """One scene holding the obstacles of all ``scenes`` (same problems: batch B or 1 each);
+        primitives of one type are concatenated."""
+        if not scenes:
+            raise ValueError("scene: expected at least one scene to merge")
+        dims = {s.dim for s in scenes}
+        if len(dims) != 1:
+            raise ValueError(f"scene: expected scenes of one dimension, got {sorted(dims)}")
+        sizes = {s.batch_size for s in scenes} - {1}
+        if len(sizes) > 1:
+            raise ValueError(f"scene: expected scenes with batch 1 or one common batch size, got {sorted(sizes)}")
+        B = sizes.pop() if sizes else 1
+        out: dict[str, dict[str, Tensor]] = {}
+        for s in scenes:
+            for kind, p in s.primitives.items():
+                p = {n: t.expand(B, *t.shape[1:]) for n, t in p.items()}
+                if kind not in out:
+                    out[kind] = dict(p)
+                else:
+                    out[kind] = {n: torch.cat([out[kind][n], p[n].to(out[kind][n])], 1) for n in out[kind]}
+        return Scene(out, dims.pop())
 
     @staticmethod
     def stack(scenes: Sequence["Scene"]) -> "Scene":
