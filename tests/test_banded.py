@@ -381,3 +381,23 @@ def test_property_solve_matches_dense(p, n, B, R, kind, seed):
     chol = BandedCholesky(band)
     assert rel_err(chol.solve(b), x_ref) < RTOL
     assert rel_err(chol.solve_sequential(b), x_ref) < RTOL
+
+
+@pytest.mark.parametrize("B, n", [(512, 256), (64, 1024), (512, 1024)])
+def test_planner_metric_matches_dense_within_1e10(B, n):
+    """The metric the planner factors, M = KᵀWK/dt with W from eq. 29 over a random smooth σ
+    profile (W in [0.01, 1]), solved for 7 joint columns, equals the dense solve within 1e-10."""
+    from tgo.planner import metric_band, metric_weights
+
+    gen = torch.Generator().manual_seed(B + n)
+    t = torch.linspace(0, 1, n + 2, dtype=torch.float64)
+    freq = torch.rand(B, 1, generator=gen, dtype=torch.float64) * 3 + 0.5
+    phase = torch.rand(B, 1, generator=gen, dtype=torch.float64) * 6.3
+    sigma = 0.01 + 0.3 * torch.sin(freq * 3.14159 * t + phase).pow(2)  # (B, n+2)
+    w = metric_weights(sigma, 1.0, 5.0, normalize=True, floor=0.01)
+    band = metric_band(w, n + 2)
+    b = torch.randn(B, n, 7, generator=gen, dtype=torch.float64)
+    x = BandedCholesky(band).solve(b)
+    idx = torch.tensor([0, B - 1])
+    x_ref = dense_solve(banded_to_dense(band[idx]), b[idx])
+    assert rel_err(x[idx], x_ref) < RTOL

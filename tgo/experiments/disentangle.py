@@ -76,7 +76,7 @@ CAN_RADIUS = 0.033  # m, a soda can
 CAN_HEIGHT = 0.12
 LOOP_RADIUS = 0.11  # m, radius of the hand's (TCP's) loop around the can axis
 LOOP_CLEARANCE = 0.035  # m, height of the loop's plane above the can's top
-DROP_OFF = np.array([0.42, 0.26, 0.36])  # m, mean end of the retreat
+DROP_OFF = np.array([0.40, 0.32, 0.38])  # m, mean end of the retreat
 DROP_OFF_SPREAD = np.array([0.08, 0.09, 0.06])  # m, its standard deviation over demonstrations
 HOME_TCP_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # hand pointing down
 DEMO_FILE = "panda_demos.npz"
@@ -175,8 +175,8 @@ def demo_task_path(context, rng: np.random.Generator, start: np.ndarray, length:
     height = cz + CAN_HEIGHT + LOOP_CLEARANCE + rng.normal(0, 0.003)
     theta0 = math.pi + rng.normal(0, 0.03)
     entry = np.array([cx + radius * math.cos(theta0), cy + radius * math.sin(theta0), height])
-    frac_a = rng.uniform(0.25, 0.31)
-    frac_l = rng.uniform(0.38, 0.44)
+    frac_a = rng.uniform(0.22, 0.27)
+    frac_l = rng.uniform(0.36, 0.42)
     n_a = int(round(frac_a * length))
     n_l = int(round(frac_l * length))
     n_r = length - n_a - n_l
@@ -192,7 +192,7 @@ def demo_task_path(context, rng: np.random.Generator, start: np.ndarray, length:
     loop = np.stack([cx + radius * np.cos(theta), cy + radius * np.sin(theta), np.full(n_l, height)], 1)
     # retreat (n_r samples, end included): up and to the side, towards a drop-off point
     end = DROP_OFF + rng.normal(0, 1, 3) * DROP_OFF_SPREAD
-    via2 = 0.5 * (entry + end) + np.array([0.0, 0.0, 0.06]) + rng.normal(0, 0.03, 3)
+    via2 = 0.5 * (entry + end) + np.array([0.0, 0.0, 0.06]) + rng.normal(0, 0.04, 3)
     s = _minjerk(np.linspace(0, 1, n_r))
     retreat = _bezier(entry, via2, end, s)
     return np.concatenate([approach, loop, retreat], 0), n_a, n_a + n_l
@@ -281,7 +281,7 @@ def align_demos(demos: Demonstrations, robot: Robot, features: str = "relative",
     w = ALIGN_JOINT_WEIGHT
     feats = []
     for q, c in zip(demos.trajectories, demos.contexts):
-        x = robot.end_effector(torch.as_tensor(q))[0].numpy() - c
+        x = robot.end_effector(torch.as_tensor(np.array(q)))[0].numpy() - c
         feats.append(np.hstack([x, w * q]))
     aligned = Demonstrations(feats, names=demos.names).align(reference=ref)
     q = [t[:, 3:] / w for t in aligned.trajectories]
@@ -397,9 +397,10 @@ def scene_obstacles(kind: str, context, mean_ee: np.ndarray, loop: tuple[float, 
     ``mid`` (the paper's Fig. 7(a)): a box standing next to the can where the loop is at
     ``params["loop_fraction"]`` of its way round (default 0.5, the middle of the motion); its top
     is ``top`` above the loop plane and it reaches ``depth`` inside the loop radius, so the
-    predicted fingers pass through it. ``end`` (Fig. 7(b)): a tall box and a bottle on the table
-    beside the retreat, at motion phases ``phases``, each reaching ``depth`` across the predicted
-    path. Every obstacle is ``{"type": "box", center, size, yaw}`` or ``{"type": "cylinder",
+    predicted fingers pass through it. ``end`` (Fig. 7(b)): a bottle and a tall box on the table
+    beside the retreat (on the side away from the robot), at motion phases ``phases``, each
+    reaching ``depth`` across the predicted TCP path (0: touching it; the hand is 5 cm wide
+    around the TCP) and ``above`` over its height. Every obstacle is ``{"type": "box", center, size, yaw}`` or ``{"type": "cylinder",
     base, radius, height}``."""
     params = dict(params or {})
     c = np.asarray(context, float)
@@ -418,25 +419,28 @@ def scene_obstacles(kind: str, context, mean_ee: np.ndarray, loop: tuple[float, 
         centre = np.array([c[0] + rc * math.cos(ang), c[1] + rc * math.sin(ang), top / 2])
         return [{"type": "box", "center": centre.tolist(), "size": [thick, width, float(top)], "yaw": ang, "phase": phase}]
     if kind == "end":
-        phases = params.get("phases", [0.8, 0.88])
-        depth = params.get("depth", [0.02, 0.02])
-        side = params.get("side", [1.0, -1.0])
+        phases = params.get("phases", [0.82, 0.9])
+        depth = params.get("depth", [0.0, 0.0])
+        above = params.get("above", 0.06)
         out = []
         for j, ph in enumerate(phases):
             p, t = _at_phase(mean_ee, ph)
             horiz = np.array([-t[1], t[0]])
-            horiz = horiz / max(np.linalg.norm(horiz), 1e-9) * side[j % len(side)]
-            if j % 2 == 0:  # a tall box (a cereal box)
+            horiz = horiz / max(np.linalg.norm(horiz), 1e-9)
+            if horiz @ p[:2] < 0:  # on the side away from the robot's base
+                horiz = -horiz
+            dep = depth[j % len(depth)] if isinstance(depth, (list, tuple)) else depth
+            if j % 2 == 1:  # a tall box (a cereal box), its wide side facing the path
                 size = np.array(params.get("box_size", [0.07, 0.16, 0.0]), float)
-                size[2] = p[2] + params.get("above", 0.06)
-                off = size[0] / 2 - depth[j % len(depth)]
+                size[2] = p[2] + above
+                off = size[0] / 2 - dep
                 ctr = np.array([p[0] + off * horiz[0], p[1] + off * horiz[1], size[2] / 2])
                 out.append({"type": "box", "center": ctr.tolist(), "size": size.tolist(), "yaw": math.atan2(horiz[1], horiz[0]), "phase": ph})
             else:  # a bottle
                 rad = params.get("bottle_radius", 0.04)
-                off = rad - depth[j % len(depth)]
-                base = [p[0] + off * horiz[0], p[1] + off * horiz[1], 0.0]
-                out.append({"type": "cylinder", "base": base, "radius": rad, "height": float(p[2] + params.get("above", 0.06)), "phase": ph})
+                off = rad - dep
+                base = [float(p[0] + off * horiz[0]), float(p[1] + off * horiz[1]), 0.0]
+                out.append({"type": "cylinder", "base": base, "radius": rad, "height": float(p[2] + above), "phase": ph})
         return out
     raise ValueError(f"scene: unknown obstacle layout '{kind}', expected 'mid' or 'end'")
 
