@@ -10,6 +10,7 @@ it. Every input point is therefore covered.
 Example::
 
     import numpy as np
+    import tgo
     from tgo.pointcloud import load_point_cloud, save_point_cloud, voxel_spheres
     pts = np.random.rand(1000, 3) * 0.1
     save_point_cloud("box.ply", pts)

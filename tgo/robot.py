@@ -377,9 +377,7 @@ def _cover_shape(sh: CollisionShape, spacing, box_cells, mesh_pitch, base_dir, p
 
         path = _resolve_mesh(sh.params["filename"], base_dir, package_dirs)
         mesh = trimesh.load(str(path), force="mesh")
-        mesh.apply_scale(sh.params["scale"]) if np.allclose(sh.params["scale"], sh.params["scale"][0]) else mesh.apply_transform(
-            np.diag([*sh.params["scale"], 1.0])
-        )
+        mesh.apply_transform(np.diag([*sh.params["scale"], 1.0]))  # URDF scale, per axis
         local, radii = mesh_spheres(mesh, mesh_pitch)
     else:  # pragma: no cover - collision_shapes rejects others
         raise ValueError(f"robot: unsupported collision shape '{sh.kind}'")

@@ -14,8 +14,10 @@ Example::
 
     box = tgo.Scene.boxes([[0.5, 0.0, 0.1]], [[0.05, 0.1, 0.1]])                 # axis-aligned
     can = tgo.Scene.cylinders([[0.5, 0.2, 0.06]], radii=[0.033], half_lengths=[0.06])
+    points = torch.rand(500, 3, dtype=torch.float64) * 0.2 + torch.tensor([0.3, -0.3, 0.0], dtype=torch.float64)
     cloud = tgo.Scene.from_points(points, resolution=0.02)                      # voxel spheres
     scene3d = tgo.Scene.merge([box, can, cloud])
+    d3, g3 = scene3d.signed_distance(torch.rand(1, 10, 3, dtype=torch.float64))  # (1, 10), (1, 10, 3)
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ def _nearest(points: Tensor, params: dict[str, Tensor], all_dist, one) -> tuple[
     K = valid.shape[1]
     if K == 0 or Q == 0:
         return points.new_full((B, Q), FAR), torch.zeros_like(points)
-    step = max(1, CHUNK_ELEMENTS // max(B * K, 1))
+    step = max(1, CHUNK_ELEMENTS // max(4 * B * K, 1))  # all_dist holds a few (B, q, K, P) tensors
     ks = []
     for i in range(0, Q, step):
         dk = all_dist(points[:, i : i + step], params)  # (B, q, K)

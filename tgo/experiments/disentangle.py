@@ -76,9 +76,12 @@ CAN_RADIUS = 0.033  # m, a soda can
 CAN_HEIGHT = 0.12
 LOOP_RADIUS = 0.11  # m, radius of the hand's (TCP's) loop around the can axis
 LOOP_CLEARANCE = 0.035  # m, height of the loop's plane above the can's top
-DROP_OFF = np.array([0.40, 0.32, 0.38])  # m, mean end of the retreat
+DROP_OFF = np.array([0.42, 0.42, 0.24])  # m, mean end of the retreat
 DROP_OFF_SPREAD = np.array([0.08, 0.09, 0.06])  # m, its standard deviation over demonstrations
-HOME_TCP_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # hand pointing down
+# Start of every demonstration: PANDA_HOME with the hand turned by 90° about its axis (q7 = -π/4),
+# so the gripper's long side (15 cm + 2 × 5 cm across the fingers) lies along x, across the
+# sideways retreat. The hand keeps this orientation (pointing down) through the whole motion.
+DEMO_HOME = (*PANDA_HOME[:6], -0.785398)
 DEMO_FILE = "panda_demos.npz"
 SCENE_DIR = "panda_scenes"
 OTHER = {"tgo": "chomp", "chomp": "tgo"}
@@ -192,7 +195,7 @@ def demo_task_path(context, rng: np.random.Generator, start: np.ndarray, length:
     loop = np.stack([cx + radius * np.cos(theta), cy + radius * np.sin(theta), np.full(n_l, height)], 1)
     # retreat (n_r samples, end included): up and to the side, towards a drop-off point
     end = DROP_OFF + rng.normal(0, 1, 3) * DROP_OFF_SPREAD
-    via2 = 0.5 * (entry + end) + np.array([0.0, 0.0, 0.06]) + rng.normal(0, 0.04, 3)
+    via2 = 0.5 * (entry + end) + np.array([0.0, 0.0, 0.10]) + rng.normal(0, 0.04, 3)
     s = _minjerk(np.linspace(0, 1, n_r))
     retreat = _bezier(entry, via2, end, s)
     return np.concatenate([approach, loop, retreat], 0), n_a, n_a + n_l
@@ -211,18 +214,19 @@ CONTEXT_HIGH = (0.56, 0.12, 0.04)
 def make_demos(num: int = 8, seed: int = 5, robot: Robot | None = None, contexts=None) -> Demonstrations:
     """``num`` seeded demonstrations of the disentangling motion at ``num`` can positions
     (a Latin hypercube over CONTEXT_LOW..CONTEXT_HIGH unless ``contexts`` (M, 3) is given),
-    each from the home pose PANDA_HOME, with its own duration (160-240 samples) and timing.
+    each from the home pose DEMO_HOME, with its own duration (160-240 samples) and timing.
     The metadata records each demo's loop start and end sample."""
     robot = robot or Robot.builtin("panda")
     rng = np.random.default_rng(seed)
     ctx = _latin_hypercube(num, CONTEXT_LOW, CONTEXT_HIGH, rng) if contexts is None else np.asarray(contexts, float)
-    home = np.asarray(PANDA_HOME)
+    home = np.asarray(DEMO_HOME)
     start = robot.end_effector(torch.tensor(home))[0].numpy()
+    rotation = robot.link_frames(torch.tensor(home))[robot.end_effector_link][:3, :3].numpy()
     trajs, starts, ends, errors = [], [], [], []
     for s in ctx:
         length = int(rng.integers(160, 241))
         path, ls, le = demo_task_path(s, rng, start, length)
-        q, err = track_poses(robot, path, HOME_TCP_ROTATION, home)
+        q, err = track_poses(robot, path, rotation, home)
         trajs.append(q)
         starts.append(ls)
         ends.append(le)
@@ -419,9 +423,9 @@ def scene_obstacles(kind: str, context, mean_ee: np.ndarray, loop: tuple[float, 
         centre = np.array([c[0] + rc * math.cos(ang), c[1] + rc * math.sin(ang), top / 2])
         return [{"type": "box", "center": centre.tolist(), "size": [thick, width, float(top)], "yaw": ang, "phase": phase}]
     if kind == "end":
-        phases = params.get("phases", [0.82, 0.9])
+        phases = params.get("phases", [0.84, 0.9])
         depth = params.get("depth", [0.0, 0.0])
-        above = params.get("above", 0.06)
+        above = params.get("above", 0.0)
         out = []
         for j, ph in enumerate(phases):
             p, t = _at_phase(mean_ee, ph)
@@ -431,7 +435,7 @@ def scene_obstacles(kind: str, context, mean_ee: np.ndarray, loop: tuple[float, 
                 horiz = -horiz
             dep = depth[j % len(depth)] if isinstance(depth, (list, tuple)) else depth
             if j % 2 == 1:  # a tall box (a cereal box), its wide side facing the path
-                size = np.array(params.get("box_size", [0.07, 0.16, 0.0]), float)
+                size = np.array(params.get("box_size", [0.07, 0.08, 0.0]), float)
                 size[2] = p[2] + above
                 off = size[0] / 2 - dep
                 ctr = np.array([p[0] + off * horiz[0], p[1] + off * horiz[1], size[2] / 2])
@@ -491,15 +495,16 @@ def build_scene(can: np.ndarray, obstacles: np.ndarray, resolution: float, radiu
     return SceneData(can, obstacles, cs, os_, scene, dict(info or {}))
 
 
-def load_scene_files(can_file: str | Path, obstacle_file: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Point clouds of a shipped scene; relative names are looked up in ``tgo/data/panda_scenes``."""
+def _find_data(name: str | Path) -> Path:
     from .. import data_path
 
-    def find(name):
-        p = Path(name)
-        return p if p.is_file() or p.is_absolute() else data_path(SCENE_DIR) / p
+    p = Path(name)
+    return p if p.is_file() or p.is_absolute() else data_path(SCENE_DIR) / p
 
-    return load_point_cloud(find(can_file)), load_point_cloud(find(obstacle_file))
+
+def load_scene_files(can_file: str | Path, obstacle_file: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Point clouds of a shipped scene; relative names are looked up in ``tgo/data/panda_scenes``."""
+    return load_point_cloud(_find_data(can_file)), load_point_cloud(_find_data(obstacle_file))
 
 
 def estimate_can_position(points: np.ndarray) -> np.ndarray:
@@ -566,3 +571,362 @@ def task_metrics(robot: Robot, res: PlanResult, guide: Guide, contexts: Tensor, 
         "collision_free_dense": free.tolist(),
         "min_clearance_dense_m": clearance.tolist(),
     }
+
+
+# ====================================================================== random scenes (benchmark)
+def _draw_layout(layout: str, rng: np.random.Generator) -> dict:
+    if layout == "mid":
+        return {
+            "loop_fraction": float(rng.uniform(0.3, 0.7)),
+            "depth": float(rng.uniform(0.0, 0.04)),
+            "top": float(rng.uniform(0.0, 0.02)),
+            "width": float(rng.uniform(0.08, 0.16)),
+            "thickness": float(rng.uniform(0.04, 0.08)),
+        }
+    p1 = float(rng.uniform(0.82, 0.86))
+    return {
+        "phases": [p1, p1 + float(rng.uniform(0.05, 0.07))],
+        "depth": [float(rng.uniform(-0.01, 0.02)), float(rng.uniform(-0.01, 0.02))],
+        "above": float(rng.uniform(-0.02, 0.02)),
+        "bottle_radius": float(rng.uniform(0.03, 0.05)),
+        "box_size": [float(rng.uniform(0.05, 0.08)), float(rng.uniform(0.06, 0.10)), 0.0],
+    }
+
+
+def endpoint_clearance(robot: Robot, scene: Scene, q: Tensor) -> float:
+    """Smallest clearance (m) of the body spheres at configurations q (K, D)."""
+    x = robot.kinematics(q, validate=False).positions[..., 1:, :]
+    d, _ = scene.signed_distance(x[None])
+    return float((d - robot.radii(x)).min())
+
+
+def random_scenes(scene_cfg, robot: Robot, dist: TrajectoryDistribution, loop, voxel, seed: int, dtype=torch.float64,
+                  max_draws: int = 2000):
+    """``scene_cfg.trials`` seeded random problems: can positions uniform in the configured box,
+    obstacle layouts alternating ``mid``/``end`` with random parameters (:func:`_draw_layout`).
+    A draw is kept when the start and goal poses clear every obstacle and the can by
+    ``endpoint_clearance`` and the predicted trajectory collides. Returns contexts (B, 3), the
+    conditioned distributions (batch B) and the SceneData of each trial."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.asarray(scene_cfg.can_low, float), np.asarray(scene_cfg.can_high, float)
+    contexts, conds, scenes = [], [], []
+    draws = 0
+    while len(scenes) < scene_cfg.trials:
+        draws += 1
+        if draws > max_draws:
+            raise RuntimeError(f"random scenes: only {len(scenes)} of {scene_cfg.trials} accepted after {max_draws} draws")
+        layout = "mid" if len(scenes) % 2 == 0 else "end"
+        ctx = lo + rng.uniform(0, 1, 3) * (hi - lo)
+        cond = dist.condition(torch.tensor(ctx[None], dtype=dist.dtype))
+        params = _draw_layout(layout, rng)
+        can, obs, info = scene_clouds(layout, ctx, cond.mean_ee[0].numpy(), loop, params, seed=int(rng.integers(2**31)))
+        sd = build_scene(can, obs, voxel.resolution, voxel.radius, voxel.padding, {"layout": layout, "params": params, "obstacles": info}, dtype)
+        ends = torch.stack([cond.mean_q[0, 0], cond.mean_q[0, -1]]).to(dtype)
+        if endpoint_clearance(robot, sd.scene, ends) < scene_cfg.endpoint_clearance:
+            continue
+        if bool(collision_check(robot, sd.scene, cond.mean_q.to(dtype))[0].all()):
+            continue
+        sd.info["can"] = ctx.tolist()
+        contexts.append(ctx)
+        conds.append(cond)
+        scenes.append(sd)
+    from ..distribution import ConditionalDistribution
+
+    return np.stack(contexts), ConditionalDistribution.cat(conds), scenes
+
+
+# ====================================================================== the experiment
+def _np(t: Tensor) -> np.ndarray:
+    return t.detach().cpu().numpy()
+
+
+def _single(m: dict) -> dict:
+    return {k: (v[0] if isinstance(v, list) else v) for k, v in m.items()}
+
+
+def _summary(m: dict, winding_min: float, layouts: list[str] | None = None) -> dict:
+    med = lambda k: float(np.median(m[k]))
+    out = {
+        "trials": len(m["success"]),
+        "success_rate": float(np.mean(m["success"])),
+        "collision_free_rate": float(np.mean(m["collision_free"])),
+        "winding_ok_rate": float(np.mean(np.asarray(m["winding_turns"]) >= winding_min)),
+        "joint_limits_ok_rate": float(np.mean(m["joint_limits_ok"])),
+        "winding_turns_median": med("winding_turns"),
+        "deviation_loop_median": med("deviation_loop"),
+        "deviation_end_median": med("deviation_end"),
+        "end_error_m_median": med("end_error_m"),
+        "smoothness_median": med("smoothness"),
+        "min_clearance_m_median": med("min_clearance_m"),
+        "iterations_median": med("iterations"),
+        "wall_time_s": m["wall_time_s"],
+    }
+    if layouts is not None:
+        for lay in sorted(set(layouts)):
+            sel = [i for i, l in enumerate(layouts) if l == lay]
+            out[f"success_rate_{lay}"] = float(np.mean([m["success"][i] for i in sel]))
+            out[f"trials_{lay}"] = len(sel)
+    return out
+
+
+def _plan_batches(robot, cfg_planner, init, scene_list, cond, batch: int, record: bool):
+    """Plan B problems in chunks of ``batch``; returns one PlanResult for all (histories padded)."""
+    B = init.shape[0]
+    parts = []
+    for s in range(0, B, batch):
+        e = min(B, s + batch)
+        scene = scene_list[0].scene if len(scene_list) == 1 else Scene.stack([sd.scene for sd in scene_list[s:e]])
+        parts.append(Planner(robot, cfg_planner).plan(init[s:e], scene, cond[s:e], record=record))
+    if len(parts) == 1:
+        return parts[0]
+    T = max(p.cost.shape[1] for p in parts)
+
+    def pad(h):  # repeat the last value up to T columns
+        return torch.cat([h, h[:, -1:].expand(h.shape[0], T - h.shape[1], *h.shape[2:])], 1) if h.shape[1] < T else h
+
+    cat = lambda f: torch.cat([f(p) for p in parts], 0)
+    return PlanResult(
+        trajectory=cat(lambda p: p.trajectory), initial=cat(lambda p: p.initial), cost=cat(lambda p: pad(p.cost)),
+        costs={k: torch.cat([pad(p.costs[k]) for p in parts], 0) for k in parts[0].costs},
+        iterations=cat(lambda p: p.iterations), converged=cat(lambda p: p.converged),
+        collision_free=cat(lambda p: p.collision_free), min_clearance=cat(lambda p: p.min_clearance),
+        within_limits=cat(lambda p: p.within_limits), method=parts[0].method, history=None,
+    )
+
+
+def run(cfg, out: Path, progress: bool = True) -> dict:
+    """Run the disentangling experiment described by ``cfg`` (a :class:`DisentangleConfig` or its
+    DictConfig) and write metrics.json, trajectory.npz, run.rrd and figures into ``out``."""
+    from .config import planner_config
+    from .planar import plan_metrics
+
+    t_start = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.seed)
+    if cfg.threads > 0:
+        torch.set_num_threads(cfg.threads)
+    dtype = getattr(torch, cfg.dtype)
+    device = torch.device(cfg.device)
+    robot = Robot.builtin("panda", finger_opening=cfg.finger_opening)
+    demos = load_demos(cfg.demos)
+    sc = cfg.panda_scene
+    kind = _v(sc.kind)
+    vox = cfg.voxel
+    fit = dict(waypoints=cfg.waypoints, align_smooth=cfg.align_smooth, bandwidth=cfg.bandwidth, cov_floor=cfg.cov_floor,
+               features=cfg.align_features, dtype=dtype)
+    if kind == "random":
+        guide = fit_guide(demos, robot, [list(sc.can_low)], **fit)
+        contexts, cond, scenes = random_scenes(sc, robot, guide.dist, guide.loop, vox, cfg.seed, dtype)
+        guide = Guide(guide.demos, guide.dist, cond, guide.loop)
+    else:
+        guide = fit_guide(demos, robot, [list(sc.can)], **fit)
+        contexts = np.asarray([list(sc.can)], dtype=np.float64)
+        can, obs = load_scene_files(sc.can_cloud, sc.obstacle_cloud)
+        info = {"layout": kind, "can": list(sc.can), "can_cloud": sc.can_cloud, "obstacle_cloud": sc.obstacle_cloud}
+        described = _find_data(str(sc.obstacle_cloud)).with_suffix(".json")
+        if described.is_file():  # written next to the clouds by scripts/make_panda_scenes.py
+            info["obstacles"] = json.loads(described.read_text())["obstacles"]
+        scenes = [build_scene(can, obs, vox.resolution, vox.radius, vox.padding, info, dtype)]
+    cond = guide.cond
+    B = cond.batch_size
+    init = cond.mean_q.to(device=device, dtype=dtype).contiguous()
+    ctx_t = torch.as_tensor(contexts, dtype=dtype)
+    main = _v(cfg.planner.method)
+    methods = [main] + ([OTHER[main]] if cfg.compare else [])
+    record = B == 1 and cfg.rerun
+    batch = sc.batch if kind == "random" else 1
+    full_scene = scenes[0].scene if B == 1 else Scene.stack([sd.scene for sd in scenes])
+
+    results, metrics = {}, {}
+    for m in methods:
+        t0 = time.perf_counter()
+        res = _plan_batches(robot, planner_config(cfg, m), init, scenes, cond, batch, record)
+        wall = time.perf_counter() - t0
+        results[m] = res
+        met = plan_metrics(robot, res, cond, wall)
+        met.update(task_metrics(robot, res, guide, ctx_t, full_scene, cfg.success.winding_min, cfg.success.end_tolerance,
+                                cfg.success.check_resolution))
+        metrics[m] = met
+        if progress:
+            print(f"[disentangle] {m:5s} scene={kind} B={B}: success {np.mean(met['success']):.0%}, "
+                  f"winding {np.median(met['winding_turns']):.2f} turns, collision-free {np.mean(met['collision_free']):.0%}, {wall:.1f} s")
+    init_met = task_metrics(robot, _as_result(init), guide, ctx_t, full_scene, cfg.success.winding_min, cfg.success.end_tolerance,
+                            cfg.success.check_resolution)
+
+    w = cfg.weights
+    out_metrics: dict = {
+        "planner": main,
+        "scene": kind,
+        "weights": {"smooth": w.smooth, "obs": w.obs, "demo": w.demo, "man": w.man},
+        "loop_phase": list(guide.loop),
+        "contexts": contexts.tolist(),
+        "obstacles": [sd.info for sd in scenes] if B > 1 else scenes[0].info,
+        "spheres": {"can": [len(sd.can_spheres[1]) for sd in scenes], "obstacles": [len(sd.obstacle_spheres[1]) for sd in scenes]},
+    }
+    if B == 1:
+        out_metrics.update(_single(metrics[main]))
+        out_metrics["deviation_end_fraction"] = out_metrics["deviation_end"] / max(out_metrics["deviation"], 1e-12)
+        out_metrics["initial"] = _single(init_met)
+        if cfg.compare:
+            other = OTHER[main]
+            oth = _single(metrics[other])
+            oth["deviation_end_fraction"] = oth["deviation_end"] / max(oth["deviation"], 1e-12)
+            out_metrics["comparison"] = {other: oth}
+            t, c = _single(metrics["tgo"]), _single(metrics["chomp"])
+            # None where CHOMP's value vanishes (its smoothness is ~0 once the loop has collapsed to a straight line)
+            out_metrics["ratios_tgo_over_chomp"] = {
+                k: (t[k] / c[k] if c[k] > 1e-9 else None) for k in ("deviation", "deviation_loop", "deviation_end", "smoothness")
+            }
+    else:
+        layouts = [sd.info["layout"] for sd in scenes]
+        out_metrics.update(metrics[main])
+        out_metrics["layouts"] = layouts
+        summary = {m: _summary(metrics[m], cfg.success.winding_min, layouts) for m in methods}
+        if cfg.compare:
+            summary["success_rate_tgo_minus_chomp"] = summary["tgo"]["success_rate"] - summary["chomp"]["success_rate"]
+        summary["initial"] = {
+            "success_rate": float(np.mean(init_met["success"])),
+            "collision_free_rate": float(np.mean(init_met["collision_free_dense"])),
+        }
+        out_metrics["summary"] = summary
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        if cfg.compare:
+            out_metrics["comparison"] = {OTHER[main]: metrics[OTHER[main]]}
+
+    _write_trajectories(out / "trajectory.npz", robot, results, main, guide, contexts)
+    if cfg.figures:
+        _write_figures(out, robot, guide, scenes[0], results, metrics, kind, contexts[0])
+    if cfg.rerun:
+        _write_recording(out / "run.rrd", robot, guide, scenes[0], results, contexts[0])
+    out_metrics["total_wall_time_s"] = time.perf_counter() - t_start
+    (out / "metrics.json").write_text(json.dumps(out_metrics, indent=2))
+    return out_metrics
+
+
+def _as_result(traj: Tensor):
+    """A minimal stand-in with ``trajectory`` for :func:`task_metrics` on an unplanned trajectory."""
+    return type("Trajectory", (), {"trajectory": traj})()
+
+
+def _write_trajectories(path: Path, robot: Robot, results: dict, main: str, guide: Guide, contexts) -> None:
+    arrays = {"loop_phase": np.asarray(guide.loop), "contexts": np.asarray(contexts), "mean_ee": _np(guide.cond.mean_ee),
+              "var_max_ee": _np(guide.cond.var_max_ee)}
+    for m, res in results.items():
+        prefix = "" if m == main else f"{m}_"
+        arrays[f"{prefix}trajectory"] = _np(res.trajectory)
+        arrays[f"{prefix}ee_path"] = _np(robot.kinematics(res.trajectory, validate=False).positions[..., 0, :])
+        arrays[f"{prefix}initial"] = _np(res.initial)
+        arrays[f"{prefix}cost_total"] = _np(res.cost)
+        for term, h in res.costs.items():
+            arrays[f"{prefix}cost_{term}"] = _np(h)
+        arrays[f"{prefix}iterations"] = _np(res.iterations)
+    np.savez(path, **arrays)
+
+
+def _ee(robot: Robot, traj: Tensor) -> np.ndarray:
+    return _np(robot.kinematics(traj, validate=False).positions[..., 0, :])
+
+
+def plot_fig8(path: Path, paths: dict, can: np.ndarray, obstacles: np.ndarray, context, title: str = "",
+              max_points: int = 4000) -> Path:
+    """Fig. 8-like figure: TCP paths (tgo red, CHOMP blue, initial prediction magenta) with the
+    obstacle (green) and can (orange) point clouds, in a 3-D view and a top view."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = {"tgo": "tab:red", "chomp": "tab:blue", "initial": "m"}
+    rng = np.random.default_rng(0)
+
+    def thin(p):
+        return p if len(p) <= max_points else p[rng.choice(len(p), max_points, replace=False)]
+
+    obs, cn = thin(obstacles), thin(can)
+    fig = plt.figure(figsize=(11, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    if len(obs):
+        ax.scatter(obs[:, 0], obs[:, 1], obs[:, 2], s=1, c="tab:green", alpha=0.35, label="obstacles")
+    ax.scatter(cn[:, 0], cn[:, 1], cn[:, 2], s=1, c="tab:orange", alpha=0.5, label="can")
+    for name, p in paths.items():
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=colors.get(name), lw=2 if name != "initial" else 1.5,
+                ls="-" if name != "initial" else "--", label=name)
+    ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
+    ax.view_init(elev=28, azim=-130)
+    allp = np.concatenate([*paths.values(), cn], 0)
+    mid = 0.5 * (allp.min(0) + allp.max(0))
+    half = 0.5 * float((allp.max(0) - allp.min(0)).max())
+    ax.set_xlim(mid[0] - half, mid[0] + half), ax.set_ylim(mid[1] - half, mid[1] + half), ax.set_zlim(0, 2 * half)
+    ax.set_title("(a) 3-D view")
+    ax.legend(loc="upper left", fontsize=7)
+    ax2 = fig.add_subplot(1, 2, 2)
+    if len(obs):
+        ax2.scatter(obs[:, 0], obs[:, 1], s=1, c="tab:green", alpha=0.3)
+    ax2.scatter(cn[:, 0], cn[:, 1], s=1, c="tab:orange", alpha=0.5)
+    for name, p in paths.items():
+        ax2.plot(p[:, 0], p[:, 1], color=colors.get(name), lw=2 if name != "initial" else 1.5,
+                 ls="-" if name != "initial" else "--", label=name)
+    ax2.plot(*np.asarray(context)[:2], "k+", ms=10, label="can axis")
+    ax2.set_aspect("equal")
+    ax2.set_xlabel("x [m]"), ax2.set_ylabel("y [m]")
+    ax2.set_title("(b) top view")
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def _write_figures(out: Path, robot, guide: Guide, sd: SceneData, results: dict, metrics: dict, kind: str, context) -> None:
+    from .. import figures
+
+    b = 0
+    paths = {m: _ee(robot, r.trajectory[b : b + 1])[0] for m, r in results.items()}
+    paths["initial"] = _np(guide.cond.mean_ee[b])
+    paths = {k: paths[k] for k in ("initial", *results)}
+    title = f"scene '{kind}'" + (" (trial 0)" if kind == "random" else "")
+    plot_fig8(out / f"fig8_{kind}.png", paths, sd.can, sd.obstacles, context, title)
+    sigma = _np(guide.cond.var_max_ee[b].sqrt())
+    figures.plot_deviation_profiles(
+        out / f"deviation_{kind}.png", {m: np.asarray(v["deviation_profile"][b]) for m, v in metrics.items()}, sigma,
+        title=f"TCP deviation from the prediction, scene '{kind}' (loop phase {guide.loop[0]:.2f}-{guide.loop[1]:.2f})",
+    )
+    figures.plot_convergence(out / "costs.png", {m: _np(r.cost[b]) for m, r in results.items()}, ylabel="total cost")
+
+
+def _write_recording(path: Path, robot: Robot, guide: Guide, sd: SceneData, results: dict, context) -> None:
+    import rerun as rr
+
+    from ..recording import COLORS, Recording
+
+    demo_ee = _ee(robot, guide.demos.as_tensor(guide.cond.mean_q.dtype))
+    with Recording(path, application_id="tgo_disentangle") as rec:
+        rec.log_demonstrations(demo_ee)
+        rec.log_distribution(guide.cond.mean_ee[0], guide.cond.cov_ee[0], n_sigma=2.0)
+        rec.log_points(sd.can, "world/pointcloud/can", color=(240, 150, 20, 255), radii=0.002)
+        if len(sd.obstacles):
+            rec.log_points(sd.obstacles, "world/pointcloud/obstacles", color=COLORS["points"], radii=0.002)
+        rec.log_spheres(*sd.can_spheres, entity="world/spheres/can", color=(240, 150, 20, 90))
+        if len(sd.obstacle_spheres[1]):
+            rec.log_spheres(*sd.obstacle_spheres, entity="world/spheres/obstacles", color=(40, 170, 60, 90))
+        rec.log_path("initial", _np(guide.cond.mean_ee[0]))
+        radii = robot.body.radii
+        for m, res in results.items():
+            hist = res.history if res.history is not None else res.trajectory[:, None]
+            rec.log_iterations(m, _ee(robot, hist[0]))
+            rec.log_costs(m, {"total": _np(res.cost[0]), **{k: _np(v[0]) for k, v in res.costs.items()}})
+            traj = res.trajectory[0]
+            rec.log_arm(m, robot.skeleton(traj))
+            body = _np(robot.kinematics(traj, validate=False).positions[:, 1:, :])  # (N, U, 3)
+            stream = rec.stream
+            try:
+                for n, centres in enumerate(body):
+                    stream.set_time("waypoint", sequence=n)
+                    stream.log(f"world/arm/{m}/links", rr.Ellipsoids3D(centers=centres, radii=radii, colors=[rec.plan_color(m)[:3] + (70,)],
+                                                                       fill_mode=rr.components.FillMode.Solid))
+            finally:
+                stream.reset_time()
