@@ -810,18 +810,11 @@ def _as_result(traj: Tensor):
 
 
 def _write_trajectories(path: Path, robot: Robot, results: dict, main: str, guide: Guide, contexts) -> None:
-    arrays = {"loop_phase": np.asarray(guide.loop), "contexts": np.asarray(contexts), "mean_ee": _np(guide.cond.mean_ee),
-              "var_max_ee": _np(guide.cond.var_max_ee)}
-    for m, res in results.items():
-        prefix = "" if m == main else f"{m}_"
-        arrays[f"{prefix}trajectory"] = _np(res.trajectory)
-        arrays[f"{prefix}ee_path"] = _np(robot.kinematics(res.trajectory, validate=False).positions[..., 0, :])
-        arrays[f"{prefix}initial"] = _np(res.initial)
-        arrays[f"{prefix}cost_total"] = _np(res.cost)
-        for term, h in res.costs.items():
-            arrays[f"{prefix}cost_{term}"] = _np(h)
-        arrays[f"{prefix}iterations"] = _np(res.iterations)
-    np.savez(path, **arrays)
+    from .planar import write_trajectories
+
+    extra = {"loop_phase": np.asarray(guide.loop), "contexts": np.asarray(contexts), "mean_ee": _np(guide.cond.mean_ee),
+             "var_max_ee": _np(guide.cond.var_max_ee)}
+    write_trajectories(path, robot, results, main, extra)
 
 
 def _ee(robot: Robot, traj: Tensor) -> np.ndarray:

@@ -207,7 +207,7 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
         if cfg.compare:
             out_metrics["comparison"] = {OTHER[main]: metrics[OTHER[main]]}
 
-    _write_trajectories(out / "trajectory.npz", robot, results, main)
+    write_trajectories(out / "trajectory.npz", robot, results, main)
     if cfg.figures:
         _write_figures(out, robot, demos, guide, scene, results, metrics, kind)
     if cfg.rerun:
@@ -221,8 +221,10 @@ def _np(t: Tensor) -> np.ndarray:
     return t.detach().cpu().numpy()
 
 
-def _write_trajectories(path: Path, robot: Robot, results: dict, main: str) -> None:
-    arrays = {}
+def write_trajectories(path: Path, robot: Robot, results: dict, main: str, extra: dict | None = None) -> None:
+    """``trajectory.npz``: per planner (the non-main one prefixed ``<name>_``) the trajectory, EE
+    path, initial trajectory, per-iteration costs and iterations, plus ``extra`` arrays."""
+    arrays = dict(extra or {})
     for m, res in results.items():
         prefix = "" if m == main else f"{m}_"
         arrays[f"{prefix}trajectory"] = _np(res.trajectory)
