@@ -33,7 +33,7 @@ optimizer:
   tolerance: 1.0e-6
   subsamples: 4          # obstacle-cost samples per segment
   check_resolution: 10   # dense collision check: samples per segment
-  gradient: analytic     # analytic | autograd
+  gradient: analytic     # analytic (eq. 17) | exact (gradient of the discretized cost) | autograd
   limit_iterations: 10
 
 tgo:

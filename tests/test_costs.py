@@ -137,3 +137,115 @@ def test_manipulability_value_closed_form(robot):
     _, J = robot.end_effector(traj)
     expected = -torch.sqrt(torch.det(J @ J.transpose(-1, -2))).sum(1) / 8
     assert torch.allclose(tgo.ManipulabilityCost(robot)(traj), expected, rtol=1e-9)
+
+
+# --------------------------------------------------------------------------------------------
+# exact gradients of the discretized costs (GradientSource.EXACT) and the analytic
+# manipulability gradient, against autograd
+
+MIXED_URDF = """<robot name="mixed">
+  <link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="l4"/><link name="tool"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/><origin xyz="0.2 0 0" rpy="0.3 0 0"/>
+    <axis xyz="1 0 0"/><limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
+  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/><origin xyz="0 0.3 0" rpy="0 0.4 0"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j4" type="prismatic"><parent link="l3"/><child link="l4"/><origin xyz="0 0 0.25" rpy="0 0 0.2"/>
+    <axis xyz="0 0.6 0.8"/><limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
+  <joint name="j5" type="revolute"><parent link="l4"/><child link="tool"/><origin xyz="0.1 0 0.2" rpy="0.1 0.2 0.3"/>
+    <axis xyz="1 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+</robot>"""
+
+
+def random_trajectory(robot, B, N, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    lo, hi = robot.lower, robot.upper
+    a = lo + (hi - lo) * (0.3 + 0.4 * torch.rand(B, 1, robot.dof, generator=g, dtype=torch.float64))
+    b = lo + (hi - lo) * (0.3 + 0.4 * torch.rand(B, 1, robot.dof, generator=g, dtype=torch.float64))
+    s = torch.linspace(0, 1, N, dtype=torch.float64)[None, :, None]
+    wiggle = 0.05 * torch.randn(B, 1, robot.dof, generator=g, dtype=torch.float64)
+    return a + (b - a) * s + wiggle * torch.sin(3 * torch.pi * s)
+
+
+@pytest.fixture(scope="module")
+def robots(tmp_path_factory):
+    path = tmp_path_factory.mktemp("urdf") / "mixed.urdf"
+    path.write_text(MIXED_URDF)
+    spheres = [{"link": l, "offset": [0.05, 0.0, 0.0], "radius": 0.02} for l in ("l1", "l2", "l3", "l4", "tool")]
+    return {
+        "planar3": tgo.Robot.builtin("planar3"),
+        "panda": tgo.Robot.builtin("panda"),
+        "mixed": tgo.Robot.from_urdf(path, "tool", spheres),
+    }
+
+
+@pytest.mark.parametrize("name", ["planar3", "panda", "mixed"])
+@pytest.mark.parametrize("subsamples", [1, 3])
+def test_exact_obstacle_gradient_equals_autograd(robots, name, subsamples):
+    """The exact gradient of the discretized obstacle cost equals autograd to round-off, also
+    where start and goal lie within the margin (there eq. 17 is off by O(1/Δ))."""
+    robot = robots[name]
+    traj = random_trajectory(robot, 3, 16)
+    pos = robot.kinematics(traj).positions  # (B, N, K, P)
+    centres = torch.stack([pos[:, 8, 0], pos[:, 0, 2]], 1) + 0.03  # one mid-motion, one at the start
+    scene = tgo.Scene.spheres(centres, torch.full((3, 2), 0.08, dtype=torch.float64))
+    cost = tgo.ObstacleCost(robot, scene, margin=0.1, subsamples=subsamples, gradient="exact")
+    exact, ref = cost.functional_gradient(traj), autograd_gradient(cost, traj)
+    assert cost(traj).min() > 0
+    assert rel_err(interior(exact), interior(ref)) < 1e-12
+    functional = tgo.ObstacleCost(robot, scene, margin=0.1, subsamples=subsamples)
+    assert torch.equal(functional(traj), cost(traj))  # same cost, only the gradient differs
+    assert rel_err(interior(functional.functional_gradient(traj)), interior(ref)) > 1e-3
+
+
+def test_exact_obstacle_gradient_converges_to_the_functional_gradient(robot):
+    """Both gradients discretize eq. 17: their difference shrinks as the sampling is refined."""
+    diffs = []
+    for N in (50, 100, 200):
+        cost, traj = obstacle_case(robot, N, 1)
+        exact = tgo.ObstacleCost(robot, cost.scene, cost.margin, 1, gradient="exact")
+        diffs.append(rel_err(interior(exact.functional_gradient(traj)), interior(cost.functional_gradient(traj))))
+    assert diffs[0] > diffs[1] > diffs[2], diffs
+
+
+@pytest.mark.parametrize("name", ["planar3", "panda", "mixed"])
+def test_manipulability_analytic_gradient_equals_autograd(robots, name):
+    """d√det(JJᵀ)/dq from the closed form (no autograd) against autograd of a second FK pass,
+    on revolute and prismatic joints; and the projected cost gradients agree."""
+    from tgo.costs import manipulability
+
+    robot = robots[name]
+    traj = random_trajectory(robot, 2, 7, seed=3)
+    man, dman, J = manipulability(robot.kinematics(traj))
+    q = traj.clone().requires_grad_(True)
+    _, Jq = robot.end_effector(q)
+    ref_man = torch.sqrt(torch.linalg.det(Jq @ Jq.transpose(-1, -2)).clamp_min(0) + 1e-12)
+    (ref,) = torch.autograd.grad(ref_man.sum(), q)
+    assert torch.allclose(man, ref_man.detach(), rtol=1e-12)
+    assert torch.equal(J, Jq.detach())
+    assert ref.norm() > 1e-3
+    assert rel_err(dman, ref) < 1e-12
+    analytic = tgo.ManipulabilityCost(robot).functional_gradient(traj)
+    auto = tgo.ManipulabilityCost(robot, gradient="autograd").functional_gradient(traj)
+    assert rel_err(analytic, auto) < 1e-12
+
+
+@pytest.mark.parametrize("P", [1, 2, 3, 4])
+def test_adjugate_equals_det_times_inverse(P):
+    from tgo.costs import adjugate
+
+    A = torch.randn(5, P, P, generator=generator(P), dtype=torch.float64)
+    ref = torch.linalg.det(A)[:, None, None] * torch.linalg.inv(A)
+    assert torch.allclose(adjugate(A), ref, atol=1e-12, rtol=1e-12)
+    singular = torch.zeros(P, P, dtype=torch.float64)
+    singular[0, 0] = 1.0
+    assert torch.isfinite(adjugate(singular)).all()
+
+
+def test_unknown_gradient_modes_are_errors(robot):
+    scene = tgo.Scene.spheres(torch.tensor([[1.0, 0.0]]), torch.tensor([0.1]))
+    with pytest.raises(ValueError, match="expected gradient in"):
+        tgo.ObstacleCost(robot, scene, 0.03, 1, gradient="fd")
+    with pytest.raises(ValueError, match="expected gradient 'analytic' or 'autograd'"):
+        tgo.ManipulabilityCost(robot, gradient="fd")

@@ -153,3 +153,31 @@ def test_bad_inputs(setup):
         tgo.PlannerConfig(method="rrt")
     with pytest.raises(ValueError, match="weights"):
         planner.plan(guide.mean_q, scene, guide, weights=[1.0, 2.0])
+
+
+def test_exact_gradient_plans_equal_autograd_plans_and_do_not_stall():
+    """gradient="exact" (analytic gradients of the discretized costs) plans exactly as autograd;
+    on the avoidance scenes its line search keeps finding descent steps, where the functional
+    gradient of eq. 17 (gradient="analytic") stalls some problems within 20 iterations."""
+    from tgo.tuning import AvoidanceSet
+
+    data = AvoidanceSet.load(tgo.data_path("planar_avoidance.npz"))
+    robot = tgo.Robot.builtin(data.robot)
+    guide = data.guide(robot)
+    init = guide.mean_q.expand(len(data), -1, -1).contiguous()
+    weights = tgo.Weights(*data.theta_star)
+    res = {g: tgo.Planner(robot, data.planner_config(gradient=g, iterations=20)).plan(init, data.scenes(), guide, weights)
+           for g in ("exact", "autograd", "analytic")}
+    assert (res["exact"].trajectory - res["autograd"].trajectory).abs().max() < 1e-9
+    assert (res["exact"].iterations == 20).all()
+    assert (res["analytic"].iterations < 20).any()
+
+
+def test_plan_in_an_empty_scene():
+    """Scene.empty() has no obstacle: the plan is collision-free with the FAR clearance."""
+    robot = tgo.Robot.builtin("planar3")
+    init = torch.zeros(2, 12, 3, dtype=torch.float64)
+    init[..., 0] = torch.linspace(0, 1, 12, dtype=torch.float64)
+    res = tgo.Planner(robot, tgo.PlannerConfig(method="chomp", iterations=5)).plan(init, tgo.Scene.empty(2))
+    assert res.collision_free.all() and (res.min_clearance > 1e3).all()
+    assert torch.isfinite(res.trajectory).all()

@@ -39,6 +39,9 @@ __all__ = [
     "ObstacleCost",
     "ManipulabilityCost",
     "local_collision_cost",
+    "manipulability",
+    "adjugate",
+    "OBSTACLE_GRADIENTS",
 ]
 
 SPEED_EPS = 1e-6  # m/s; keeps ‖ẋ‖ differentiable where a body point is at rest
@@ -202,6 +205,23 @@ def local_collision_cost(d: Tensor, margin: Tensor) -> tuple[Tensor, Tensor]:
     return c, dc
 
 
+OBSTACLE_GRADIENTS = ("functional", "exact")
+
+
+def _velocity_adjoint(w: Tensor, h: float) -> Tensor:
+    """Adjoint of the velocity stencil of :class:`ObstacleCost` along dim 1 (central differences
+    inside, one-sided at the ends): Σ_j w_j·∂v_j/∂x_k for every sample k. (B, Nf, ...) -> same."""
+    out = torch.zeros(max(w.shape[0], 1), *w.shape[1:], dtype=w.dtype, device=w.device)
+    mid = w[:, 1:-1] / (2 * h)
+    out[:, 2:] += mid
+    out[:, :-2] -= mid
+    out[:, 1] += w[:, 0] / h
+    out[:, 0] -= w[:, 0] / h
+    out[:, -1] += w[:, -1] / h
+    out[:, -2] -= w[:, -1] / h
+    return out
+
+
 class ObstacleCost(CostTerm):
     """c_obs = ½∫∫ c(x_u(t)) ‖ẋ_u(t)‖ du dt (eq. 15) over every body sphere u, with the local
     cost of eq. 16 (third case corrected, see :func:`local_collision_cost`) and d the signed
@@ -212,17 +232,25 @@ class ObstacleCost(CostTerm):
     per-body-point margins (the paper's ε·σ_u^max(t), floored by a minimum margin); it is
     interpolated to the fine samples. The analytic gradient is eq. 17-18 (CHOMP's workspace
     functional gradient) at every fine sample, with ẋ and ẍ from central differences, mapped
-    to the waypoints through Jᵀ and the upsampling's adjoint."""
+    to the waypoints through Jᵀ and the upsampling's adjoint (``gradient="functional"``). With
+    ``gradient="exact"`` it is instead the exact gradient of the discretized cost above (the
+    velocity stencil's adjoint replaces the curvature term; the two agree as the sampling is
+    refined, since Dᵀ(c·v̂) → −d/dt(c·v̂) = −‖ẋ‖(v̂v̂ᵀ∇c + c·κ)); it equals autograd to round-off,
+    so a line search on the discrete cost always sees a descent direction."""
 
     name = "obs"
     batched = ("scene", "margin")
 
-    def __init__(self, robot: Robot, scene: Scene, margin: Tensor | float, subsamples: int = 4):
+    def __init__(self, robot: Robot, scene: Scene, margin: Tensor | float, subsamples: int = 4,
+                 gradient: str = "functional"):
         super().__init__(robot, subsamples)
         if scene.dim != robot.task_dim:
             raise ValueError(f"obstacle cost: scene is {scene.dim}-D but robot '{robot.name}' works in {robot.task_dim}-D")
+        if gradient not in OBSTACLE_GRADIENTS:
+            raise ValueError(f"obstacle cost: expected gradient in {list(OBSTACLE_GRADIENTS)}, got '{gradient}'")
         self.scene = scene
         self.margin = margin
+        self.gradient = gradient
 
     def _margin(self, like: Tensor, num_waypoints: int) -> Tensor:
         m = self.margin
@@ -249,6 +277,10 @@ class ObstacleCost(CostTerm):
         cost = 0.5 * (c * speed).sum((1, 2)) * h
         if not grad:
             return cost, None, None
+        if self.gradient == "exact":
+            g = 0.5 * h * (dc[..., None] * sd_grad * speed[..., None] + _velocity_adjoint(c[..., None] * vel / speed[..., None], h))
+            pg = torch.cat([torch.zeros_like(g[:, :, :1]), g], 2)
+            return cost, pg.expand(max(B, g.shape[0]), *pg.shape[1:]), None
         acc = torch.zeros_like(x)
         acc[:, 1:-1] = (x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2]) / h**2
         vhat = vel / speed[..., None]
@@ -263,16 +295,70 @@ class ObstacleCost(CostTerm):
         return cost, pg.expand(max(B, g.shape[0]), *pg.shape[1:]), None
 
 
+def adjugate(A: Tensor) -> Tensor:
+    """adj(A) = det(A)·A⁻¹ for (..., P, P) matrices, finite at singular A (closed forms for
+    P ≤ 3, from the SVD beyond)."""
+    P = A.shape[-1]
+    if P == 1:
+        return torch.ones_like(A)
+    if P == 2:
+        a, b, c, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
+        return torch.stack([torch.stack([d, -b], -1), torch.stack([-c, a], -1)], -2)
+    if P == 3:  # rows of adj(A) are the cross products of A's columns
+        c0, c1, c2 = A[..., :, 0], A[..., :, 1], A[..., :, 2]
+        cross = torch.linalg.cross
+        return torch.stack([cross(c1, c2, dim=-1), cross(c2, c0, dim=-1), cross(c0, c1, dim=-1)], -2)
+    # A = U diag(s) Vᵀ  ->  adj(A) = det(U) det(V) · V diag(Π_{j≠i} s_j) Uᵀ (finite when A is singular)
+    U, S, Vh = torch.linalg.svd(A)
+    ones = torch.ones_like(S[..., :1])
+    left = torch.cumprod(torch.cat([ones, S[..., :-1]], -1), -1)
+    right = torch.cumprod(torch.cat([ones, S.flip(-1)[..., :-1]], -1), -1).flip(-1)
+    sign = torch.linalg.det(U) * torch.linalg.det(Vh)
+    return sign[..., None, None] * (Vh.transpose(-1, -2) * (left * right)[..., None, :]) @ U.transpose(-1, -2)
+
+
+def manipulability(state, grad: bool = True) -> tuple[Tensor, Tensor | None, Tensor]:
+    """√det(J Jᵀ) of the end effector (...,), its gradient d/dq (..., D) (or None) and J (..., P, D),
+    from the frames of one FK pass (no autograd).
+
+    With A = JJᵀ, d√det A / dq_i = ⟨adj(A) J, ∂J/∂q_i⟩_F / √det A, and for the geometric
+    Jacobian (J_j = z_j × (p − o_j) for a revolute joint, z_j for a prismatic one)
+    ∂J_j/∂q_i = z_i × J_j if joint i is j or an ancestor of j (and revolute), z_j × J_i if j is a
+    strict ancestor of i (and revolute), else 0."""
+    r = state.robot._consts(state.points_world)
+    J3 = state.jacobian_world(0)  # (..., 3, D)
+    J = J3[..., r["task_axes"], :]  # (..., P, D)
+    det = torch.linalg.det(J @ J.transpose(-1, -2))
+    man = torch.sqrt(det.clamp_min(0) + MANIP_EPS)
+    if not grad:
+        return man, None, J
+    G3 = torch.zeros_like(J3)
+    G3[..., r["task_axes"], :] = adjugate(J @ J.transpose(-1, -2)) @ J  # (..., 3, D)
+    z = state.joint_axes.permute(1, 0, 2).reshape(*J3.shape[:-2], -1, 3)  # (..., D, 3)
+    Jc, Gc = J3.transpose(-1, -2), G3.transpose(-1, -2)  # columns as vectors, (..., D, 3)
+    rev = r["is_revolute"].to(J.dtype)  # (D,)
+    anc = r["joint_ancestor"].to(J.dtype)  # (D, D): i is j or an ancestor of j
+    strict = anc * (1 - torch.eye(anc.shape[0], dtype=J.dtype, device=J.device))
+    s1 = torch.einsum("ij,...jc->...ic", anc, torch.linalg.cross(Jc, Gc, dim=-1))
+    s2 = torch.einsum("ji,...jc->...ic", strict, rev[:, None] * torch.linalg.cross(Gc, z, dim=-1))
+    dman = (rev * (z * s1).sum(-1) + (Jc * s2).sum(-1)) / man[..., None]
+    return man, dman, J
+
+
 class ManipulabilityCost(CostTerm):
     """c_man = −∫ √det(J Jᵀ) dt (eq. 24, with JJᵀ instead of the paper's JᵀJ, which is
-    singular for a redundant arm). Its gradient comes from autograd and is projected onto the
+    singular for a redundant arm). Its gradient is analytic (:func:`manipulability`, from the
+    shared FK pass; ``gradient="autograd"`` differentiates a second FK pass instead) and is projected onto the
     null space of the end-effector Jacobian, (I − J⁺J)∇c (eq. 25), so it does not move the
     end effector to first order."""
 
     name = "man"
 
-    def __init__(self, robot: Robot):
+    def __init__(self, robot: Robot, gradient: str = "analytic"):
         super().__init__(robot, 1)
+        if gradient not in ("analytic", "autograd"):
+            raise ValueError(f"manipulability cost: expected gradient 'analytic' or 'autograd', got '{gradient}'")
+        self.gradient = gradient
 
     def _cost(self, traj: Tensor) -> tuple[Tensor, Tensor]:
         st = self.robot.kinematics(traj, validate=False)
@@ -284,14 +370,20 @@ class ManipulabilityCost(CostTerm):
         return self._cost(traj)[0]
 
     def evaluate(self, tk, grad=True):
-        if not grad:
-            with torch.no_grad():
-                return self._cost(tk.traj)[0], None, None
-        with torch.enable_grad():
-            q = tk.traj.detach().requires_grad_(True)
-            cost, J = self._cost(q)
-            (g,) = torch.autograd.grad(cost.sum(), q)
-        J = J.detach()
+        dt = time_step(tk.traj.shape[1])
+        if self.gradient == "autograd" and grad:
+            with torch.enable_grad():
+                q = tk.traj.detach().requires_grad_(True)
+                cost, J = self._cost(q)
+                (g,) = torch.autograd.grad(cost.sum(), q)
+            cost, J = cost.detach(), J.detach()
+        else:
+            st = tk.state.every(tk.subsamples) if tk.state is not None else self.robot.kinematics(tk.traj, validate=False)
+            man, dman, J = manipulability(st, grad)
+            cost = -man.sum(1) * dt
+            if not grad:
+                return cost, None, None
+            g = -dman * dt
         null = torch.eye(J.shape[-1], dtype=J.dtype, device=J.device) - torch.linalg.pinv(J) @ J  # (B, N, D, D)
         g = (null @ g[..., None]).squeeze(-1)
-        return cost.detach(), None, _zero_ends(g)
+        return cost, None, _zero_ends(g)

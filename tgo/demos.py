@@ -75,6 +75,19 @@ def _check_metadata(value: Any, where: str) -> None:
     )
 
 
+
+def read_npz(path: str | Path, what: str) -> dict[str, np.ndarray]:
+    """All arrays of an ``.npz`` file, read without pickle; ValueError naming ``what`` if the file is
+    missing or unreadable (not a zip, object arrays that need pickle, truncated, ...)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{what}: file not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except Exception as exc:
+        raise ValueError(f"{what}: could not read {path} as a pickle-free .npz: {exc}") from exc
+
 class Demonstrations:
     """M demonstrated joint trajectories ``(T_i, D)`` with optional contexts ``(M, S)``.
 
@@ -354,13 +367,7 @@ class Demonstrations:
     def load(cls, path: str | Path) -> "Demonstrations":
         """Read a file written by :meth:`save` (``allow_pickle=False``); ValueError on malformed files."""
         path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"demonstrations: file not found: {path}")
-        try:
-            with np.load(path, allow_pickle=False) as f:
-                data = {k: f[k] for k in f.files}
-        except Exception as exc:  # not a zip, object arrays (need pickle), truncated file, ...
-            raise ValueError(f"demonstrations: could not read {path} as a pickle-free .npz: {exc}") from exc
+        data = read_npz(path, "demonstrations")
 
         def need(key: str) -> np.ndarray:
             if key not in data:

@@ -117,7 +117,7 @@ def plot_fig3(path: str | Path, smoothness: Mapping[str, np.ndarray], deviation:
     return _save(fig, path)
 
 
-def plot_convergence(path: str | Path, histories: Mapping[str, np.ndarray], ylabel: str = "cost", reference: Mapping[str, float] | None = None, log: bool = True) -> Path:
+def plot_convergence(path: str | Path, histories: Mapping[str, np.ndarray], ylabel: str = "cost", reference: Mapping[str, float] | None = None, log: bool = True, xlabel: str = "iteration") -> Path:
     """Curves (one per name) against iteration or generation, with optional horizontal references."""
     fig, ax = plt.subplots(figsize=(6.0, 3.6))
     for name, h in histories.items():
@@ -126,7 +126,7 @@ def plot_convergence(path: str | Path, histories: Mapping[str, np.ndarray], ylab
         ax.axhline(v, ls="--", color="k", lw=1.0, label=name)
     if log:
         ax.set_yscale("log")
-    ax.set_xlabel("iteration")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)

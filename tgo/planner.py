@@ -73,6 +73,7 @@ class Method(_Choice):
 
 class GradientSource(_Choice):
     ANALYTIC = "analytic"  # functional gradients (eqs. 13, 17, 23, 25)
+    EXACT = "exact"  # analytic gradients of the discretized costs (eq. 17 replaced by its stencil adjoint)
     AUTOGRAD = "autograd"  # autograd of the discretized costs (manipulability still projected)
 
 
@@ -305,8 +306,10 @@ class Planner:
         demo = None
         if guide is not None and cfg.method is Method.TGO:
             demo = DemonstrationCost(r, guide.mean_ee.to(like), guide.prec_ee.to(like), cfg.subsamples)
-        obs = ObstacleCost(r, scene.to(device=like.device, dtype=like.dtype), self._margins(guide, like), cfg.subsamples)
-        man = ManipulabilityCost(r) if cfg.method is Method.TGO else None
+        obs = ObstacleCost(r, scene.to(device=like.device, dtype=like.dtype), self._margins(guide, like), cfg.subsamples,
+                           gradient="exact" if cfg.gradient is GradientSource.EXACT else "functional")
+        man_grad = "autograd" if cfg.gradient is GradientSource.AUTOGRAD else "analytic"
+        man = ManipulabilityCost(r, man_grad) if cfg.method is Method.TGO else None
         terms = [SmoothnessCost(), obs, demo, man]
         if weights is not None:
             used = (weights > 0).any(0).tolist()

@@ -40,6 +40,7 @@ from torch import Tensor
 
 import pytorch_kinematics as pk
 from pytorch_kinematics.urdf_parser_py.xml_reflection import core as _urdf_core
+from .kinematics import KinematicTree
 
 __all__ = [
     "Robot",
@@ -522,6 +523,32 @@ class KinematicState:
         J = cols.permute(2, 0, 3, 1)  # (Bf, K, P, D)
         return J.reshape(*self.batch_shape, *J.shape[1:])
 
+    def every(self, step: int) -> "KinematicState":
+        """This state at every ``step``-th sample of the last batch dimension (e.g. the waypoints
+        of an upsampled trajectory), without recomputing FK."""
+        if step == 1:
+            return self
+        *lead, n = self.batch_shape
+
+        def pick(t: Tensor) -> Tensor:  # (X, Bf, 3) -> (X, B'·n', 3)
+            t = t.reshape(t.shape[0], *lead, n, t.shape[-1])[..., ::step, :]
+            return t.reshape(t.shape[0], -1, t.shape[-1])
+
+        pos = self.positions[..., ::step, :, :]
+        return KinematicState(pos, pick(self.joint_axes), pick(self.joint_origins), pick(self.points_world),
+                              self.robot, pos.shape[:-2])
+
+    def jacobian_world(self, point: int = 0) -> Tensor:
+        """Full 3-D positional Jacobian of one point, (..., 3, D) in world coordinates (rows not
+        reduced to the task axes); columns of joints that do not move the point are zero."""
+        r = self.robot._consts(self.points_world)
+        z, o = self.joint_axes, self.joint_origins  # (D, Bf, 3)
+        p = self.points_world[point]  # (Bf, 3)
+        rev = torch.linalg.cross(z, p[None] - o, dim=-1)
+        cols = torch.where(r["is_revolute"][:, None, None], rev, z) * r["point_mask"][point][:, None, None]
+        J = cols.permute(1, 2, 0)  # (Bf, 3, D)
+        return J.reshape(*self.batch_shape, *J.shape[1:])
+
     def vjp(self, point_grads: Tensor) -> Tensor:
         """Σ_k J_kᵀ g_k for task-space gradients ``point_grads`` (..., K, P) -> (..., D),
         without forming the Jacobians."""
@@ -566,6 +593,10 @@ class Robot:
         except Exception as exc:  # the parser raises many kinds of errors
             raise ValueError(f"robot '{name}': could not parse URDF: {exc}") from exc
         self._chain64 = chain
+        try:  # the FK that tgo runs: float64 URDF constants, one pass over the tree
+            self._tree = KinematicTree.from_urdf(urdf)
+        except ValueError as exc:
+            raise ValueError(f"robot '{name}': {exc}") from None
         self.joint_names: list[str] = list(chain.get_joint_parameter_names())
         self.link_names: list[str] = list(chain.get_frame_names(exclude_fixed=False))
         self.dof = len(self.joint_names)
@@ -604,7 +635,9 @@ class Robot:
         self._point_mask = ancestors[:, self._point_frame_idx].T.contiguous()  # (K, D)
         self._dof_frame_idx = chain._dof_frame_indices.clone()
         self._is_revolute = chain._dof_is_revolute.clone()
-        self._axes = chain.axes.to(torch.float64)
+        self._axes = torch.as_tensor(self._tree.axes, dtype=torch.float64)  # unit axes, parsed in float64
+        # (D, D): joint i is joint j or one of its ancestors (for derivatives of Jacobians)
+        self._joint_ancestor = chain._dof_ancestor_mask[:, chain._dof_frame_indices].to(torch.bool)
         self._cache: dict = {}
         ee_idx = chain.frame_to_idx[end_effector]
         self._skeleton_idx = torch.as_tensor(chain.parents_indices[ee_idx], dtype=torch.long).reshape(-1)
@@ -716,15 +749,14 @@ class Robot:
     def _consts(self, like: Tensor) -> dict:
         key = (like.device, like.dtype)
         if key not in self._cache:
-            chain = pk.build_chain_from_urdf(self._urdf).to(dtype=like.dtype, device=like.device)
             kw = dict(device=like.device)
             self._cache[key] = dict(
-                chain=chain,
                 point_frame_idx=self._point_frame_idx.to(**kw),
                 point_offsets=self._point_offsets.to(like),
                 point_mask=self._point_mask.to(like),
                 dof_frame_idx=self._dof_frame_idx.to(**kw),
                 is_revolute=self._is_revolute.to(**kw),
+                joint_ancestor=self._joint_ancestor.to(**kw),
                 axes=self._axes.to(like),
                 task_axes=torch.tensor(self.task_axes, dtype=torch.long, device=like.device),
                 lower=self.lower.to(like),
@@ -764,12 +796,11 @@ class Robot:
         c = self._consts(q)
         batch_shape = q.shape[:-1]
         qf = q.reshape(-1, self.dof)
-        T = c["chain"].forward_kinematics_tensor(qf, analytical_grad=False)  # (F, Bf, 4, 4)
-        Tp = T[c["point_frame_idx"]]  # (K, Bf, 4, 4)
-        pw = (Tp[..., :3, :3] @ c["point_offsets"][:, None, :, None]).squeeze(-1) + Tp[..., :3, 3]  # (K, Bf, 3)
-        Td = T[c["dof_frame_idx"]]  # (D, Bf, 4, 4)
-        z = (Td[..., :3, :3] @ c["axes"][:, None, :, None]).squeeze(-1)  # (D, Bf, 3)
-        o = Td[..., :3, 3]
+        R, t = self._tree.forward_rt(qf)  # (F, Bf, 3, 3), (F, Bf, 3)
+        kp, kd = c["point_frame_idx"], c["dof_frame_idx"]
+        pw = (R[kp] @ c["point_offsets"][:, None, :, None]).squeeze(-1) + t[kp]  # (K, Bf, 3)
+        z = (R[kd] @ c["axes"][:, None, :, None]).squeeze(-1)  # (D, Bf, 3)
+        o = t[kd]
         pos = pw[..., c["task_axes"]].transpose(0, 1)  # (Bf, K, P)
         return KinematicState(
             positions=pos.reshape(*batch_shape, *pos.shape[1:]),
@@ -796,16 +827,16 @@ class Robot:
         """World transforms (..., 4, 4) of every link, for drawing."""
         self.check_configuration(q)
         c = self._consts(q)
-        T = c["chain"].forward_kinematics_tensor(q.reshape(-1, self.dof), analytical_grad=False)
-        return {n: T[c["chain"].frame_to_idx[n]].reshape(*q.shape[:-1], 4, 4) for n in self.link_names}
+        T = self._tree.forward(q.reshape(-1, self.dof))
+        return {n: T[self._tree.frame_to_idx[n]].reshape(*q.shape[:-1], 4, 4) for n in self.link_names}
 
     def skeleton(self, q: Tensor) -> Tensor:
         """Origins of the frames from the root to the end-effector link, then the end-effector
         point: (..., L, P), for drawing the arm as a polyline."""
         self.check_configuration(q)
         c = self._consts(q)
-        T = c["chain"].forward_kinematics_tensor(q.reshape(-1, self.dof), analytical_grad=False)
-        pts = T[c["skeleton_idx"], :, :3, 3]  # (L, Bf, 3)
+        _, t = self._tree.forward_rt(q.reshape(-1, self.dof))
+        pts = t[c["skeleton_idx"]]  # (L, Bf, 3)
         ee = self.kinematics(q, validate=False).points_world[:1]  # (1, Bf, 3)
         pts = torch.cat([pts, ee], 0)[..., c["task_axes"]].transpose(0, 1)
         return pts.reshape(*q.shape[:-1], *pts.shape[1:])

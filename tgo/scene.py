@@ -33,7 +33,7 @@ __all__ = ["Scene", "SDF_FUNCTIONS", "FAR"]
 
 FAR = 1.0e6  # distance reported where a scene has no obstacle (m); finite so costs never see inf
 CHUNK_ELEMENTS = 1 << 22  # B·Q·K distances evaluated at once by the SDFs of large primitive sets
-EXACT_SPHERES = 64  # up to this many spheres the sphere SDF compares exact distances directly
+EXACT_SPHERES = 8  # up to this many spheres the sphere SDF compares exact distances directly (faster for few)
 
 
 def _sphere_sdf(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
@@ -98,15 +98,15 @@ def _sphere_sdf_large(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor
     if K == 0 or Q == 0:
         return points.new_full((B, Q), FAR), torch.zeros_like(points)
     low = torch.float32 if points.dtype == torch.float64 else points.dtype
-    c32, r32 = centers.to(low), radii.to(low)[:, None, :]
+    c32, r32 = centers.to(low), radii.to(low)[:, :, None]
     all_valid = bool(valid.all())
     step = max(1, CHUNK_ELEMENTS // max(B * K, 1))
     ks = []
     for i in range(0, Q, step):
-        dk = torch.cdist(points[:, i : i + step].to(low), c32).sub_(r32)
-        if not all_valid:
-            dk.masked_fill_(~valid[:, None, :], float("inf"))
-        ks.append(dk.argmin(-1))
+        dk = torch.cdist(c32, points[:, i : i + step].to(low)).sub_(r32)  # (B, K, q): reducing over
+        if not all_valid:                                                   # dim 1 is ~2x faster on CPU
+            dk.masked_fill_(~valid[:, :, None], float("inf"))
+        ks.append(dk.min(1).indices)
     near = _gather(params, torch.cat(ks, 1))
     diff = points - near["centers"]
     norm = torch.linalg.vector_norm(diff, dim=-1)
@@ -423,6 +423,8 @@ class Scene:
         d = flat.new_full(flat.shape[:2], FAR)
         grad = torch.zeros_like(flat)
         for kind, params in self.primitives.items():
+            if params["valid"].shape[1] == 0:  # no primitive of this type (e.g. Scene.empty())
+                continue
             params = {n: t.to(device=flat.device, dtype=flat.dtype if t.is_floating_point() else t.dtype) for n, t in params.items()}
             params = {n: t.expand(B, *t.shape[1:]) for n, t in params.items()}
             dk, gk = SDF_FUNCTIONS[kind](flat, params)

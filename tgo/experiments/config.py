@@ -48,6 +48,7 @@ class SigmaName(enum.Enum):
 
 class GradientName(enum.Enum):
     analytic = "analytic"
+    exact = "exact"
     autograd = "autograd"
 
 
