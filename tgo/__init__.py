@@ -27,6 +27,8 @@ from .planner import (
     collision_check,
     metric_weights,
 )
+from .kinematics import KinematicTree
+from .multistart import MultiStartResult, plan_multistart
 from .robot import BodySpheres, Robot
 from .scene import Scene
 
@@ -46,8 +48,10 @@ __all__ = [
     "DemonstrationCost",
     "Demonstrations",
     "GradientSource",
+    "KinematicTree",
     "ManipulabilityCost",
     "Method",
+    "MultiStartResult",
     "ObstacleCost",
     "PlanResult",
     "Planner",
@@ -62,5 +66,6 @@ __all__ = [
     "collision_check",
     "data_path",
     "metric_weights",
+    "plan_multistart",
     "solve_banded_spd",
 ]

@@ -214,15 +214,30 @@ def metric_band(w_point: Tensor, num_waypoints: int) -> Tensor:
     return band
 
 
+CHECK_CONFIGURATIONS = 1 << 15  # configurations per chunk of the dense collision check
+
+
 def collision_check(robot: Robot, scene: Scene, traj: Tensor, resolution: int = 10) -> tuple[Tensor, Tensor]:
     """Dense check: body spheres at ``resolution`` samples per segment of the joint-space
     linear interpolation. Returns (collision_free (B,), min_clearance (B,) in metres)."""
+    B, N = traj.shape[:2]
+    per_problem = (N - 1) * resolution + 1
+    step = max(1, CHECK_CONFIGURATIONS // per_problem)  # problems per chunk: bounds peak memory
+    out = []
     with torch.no_grad():
-        fine = upsample(traj, resolution)
-        x = robot.kinematics(fine, validate=False).positions[:, :, 1:]  # (B, Nf, U, P)
-        d, _ = scene.signed_distance(x)
-        clearance = (d - robot.radii(x)).flatten(1).amin(1)
+        for i in range(0, B, step):  # a loop over chunks of problems, not over waypoints
+            fine = upsample(traj[i : i + step], resolution)
+            x = robot.kinematics(fine, validate=False).positions[:, :, 1:]  # (b, Nf, U, P)
+            d, _ = (scene if scene.batch_size == 1 else scene.take(torch.arange(i, min(i + step, B), device=_scene_device(scene, traj)))).signed_distance(x)
+            out.append((d - robot.radii(x)).flatten(1).amin(1))
+    clearance = torch.cat(out)
     return clearance > 0, clearance
+
+
+def _scene_device(scene: Scene, like: Tensor):
+    for params in scene.primitives.values():
+        return params["valid"].device
+    return like.device
 
 
 @dataclasses.dataclass

@@ -1,0 +1,52 @@
+# Speed benchmarks (fast batched planning). Writes bench.json (one key per item, units in the keys).
+#   python scripts/bench.py                 # full run, CPU
+#   python scripts/bench.py quick=true      # reduced sizes and repeats, under a minute
+#   python scripts/bench.py device=cuda dtype=float32
+quick: false
+device: cpu
+dtype: float64
+threads: 2
+out: bench.json          # relative to the working directory
+repeats: 10
+batch_sizes: [1, 16, 64, 256]
+pk_batch: 64             # B of pk_ratio and kernel_overhead
+banded_n: 256
+banded_batch: 256
+quick_repeats: 3
+quick_batch_sizes: [1, 16]
+quick_pk_batch: 16
+quick_banded_batch: 64
+quick_bookshelf_iterations: 30   # quick mode: only the clearest goals, 30 iterations
+
+# (a)-(e): a Panda plan with every body sphere, from a straight line between random configurations
+waypoints: 64
+iterations: 100          # single_plan; tolerance 0: every plan runs exactly this many iterations (unless its line search fails)
+batched_iterations: 20   # batched, pk_ratio, kernel_overhead, memory (throughput per iteration does not depend on it)
+obstacles: 20            # spheres per problem
+method: tgo              # no demonstrations here, so tgo's metric is KᵀK (W = I)
+weights: [1.0, 1000.0, 0.0, 0.0]
+step_size: 1.0e-3
+max_backtracks: 20
+subsamples: 1
+gradient: exact
+
+bookshelf: null          # MotionBenchMaker YAML; null = tgo/data/motionbenchmaker/bookshelf_small_panda.yaml
+bookshelf_planner:
+  waypoints: 32
+  iterations: 100
+  tolerance: 1.0e-6
+  weights: [1.0, 1000.0, 0.0, 0.0]
+  step_size: 1.0
+  max_backtracks: 12
+  subsamples: 2
+  gradient: exact
+  seeds: 4               # multi-seed runs: seed 0 = the straight line, 3 smooth perturbations
+  seed_scale: 0.3        # rad, largest perturbation per joint
+  check_every: 5         # anytime: stop a problem once a seed is feasible (checked every 5 iterations)
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: outputs/bench/${now:%Y%m%d-%H%M%S}
+  output_subdir: null

@@ -1,0 +1,61 @@
+"""The same computations on CUDA and on the CPU (skipped without a GPU; scripts/gpu_check.sh runs
+them when a GPU machine is lent). Everything follows the inputs' device: no code changes."""
+
+import pytest
+import torch
+
+import tgo
+from tgo.banded import BandedCholesky
+from tgo.planner import metric_band
+
+pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+
+
+def test_kinematics_and_vjp_on_cuda_equal_cpu():
+    robot = tgo.Robot.builtin("panda")
+    q = robot.lower + (robot.upper - robot.lower) * torch.rand(500, 7, dtype=torch.float64)
+    g = torch.randn(500, robot.num_body_points + 1, 3, dtype=torch.float64)
+    cpu = robot.kinematics(q)
+    gpu = robot.kinematics(q.cuda())
+    assert gpu.positions.is_cuda
+    assert torch.allclose(gpu.positions.cpu(), cpu.positions, atol=1e-12)
+    assert torch.allclose(gpu.vjp(g.cuda()).cpu(), cpu.vjp(g), atol=1e-10)
+    assert torch.allclose(gpu.jacobians().cpu(), cpu.jacobians(), atol=1e-12)
+
+
+def test_banded_solve_on_cuda_equals_cpu():
+    w = 0.01 + torch.rand(64, 130, dtype=torch.float64)
+    band = metric_band(w, 130)
+    b = torch.randn(64, 128, 7, dtype=torch.float64)
+    x = BandedCholesky(band).solve(b)
+    xg = BandedCholesky(band.cuda()).solve(b.cuda())
+    assert torch.allclose(xg.cpu(), x, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("gradient", ["analytic", "exact"])
+def test_planar_plan_on_cuda_equals_cpu(gradient):
+    from tgo.tuning import AvoidanceSet
+
+    data = AvoidanceSet.load(tgo.data_path("planar_avoidance.npz"))
+    robot = tgo.Robot.builtin(data.robot)
+    planner = tgo.Planner(robot, data.planner_config(gradient=gradient, iterations=15))
+    res = {}
+    for dev in ("cpu", "cuda"):
+        guide = data.guide(robot, device=dev)
+        init = guide.mean_q.expand(len(data), -1, -1).contiguous()
+        res[dev] = planner.plan(init, data.scenes(device=dev), guide, tgo.Weights(*data.theta_star))
+    assert res["cuda"].trajectory.is_cuda
+    assert (res["cuda"].trajectory.cpu() - res["cpu"].trajectory).abs().max() < 1e-8
+    assert torch.equal(res["cuda"].collision_free.cpu(), res["cpu"].collision_free)
+
+
+def test_panda_batched_plan_on_cuda_float32():
+    from tgo.experiments.bench import panda_problems
+
+    robot = tgo.Robot.builtin("panda")
+    init, scene = panda_problems(robot, 32, 32, 20, dtype=torch.float32, device="cuda")
+    cfg = tgo.PlannerConfig(method="chomp", iterations=20, step_size=1e-3, max_backtracks=20, subsamples=2, gradient="exact")
+    r = tgo.Planner(robot, cfg).plan(init, scene)
+    assert r.trajectory.is_cuda and r.trajectory.dtype == torch.float32
+    assert torch.isfinite(r.trajectory).all() and r.within_limits.all()
+    assert (r.cost[:, -1] <= r.cost[:, 0]).all()

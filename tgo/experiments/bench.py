@@ -1,0 +1,450 @@
+"""The speed benchmarks behind ``scripts/bench.py`` (issue: fast batched planning).
+
+Every item is measured in one process and one run, and :func:`run` returns one JSON-able dict
+with a key per item (units in the key names):
+
+* ``single_plan``: one Panda plan (N waypoints, a fixed number of iterations, all body spheres,
+  ``obstacles`` obstacle spheres): median wall time over ``repeats``;
+* ``batched``: the same plan for B problems at once (each with its own obstacles), for every B
+  in ``batch_sizes``: waypoint-iterations per second;
+* ``pk_ratio``: the same batched plan (B = ``pk_batch``) on the plain pytorch-kinematics path
+  (:class:`PkPathRobot`: pk's FK, and pk's ``SerialChain.jacobian`` per body link, which
+  recomputes FK, with Jᵀg formed from the materialized per-point Jacobians), as a time ratio;
+  also the bare kernel ratio (FK + Jᵀg);
+* ``banded_solve``: the planner's banded Cholesky (factor + solve) against a dense solve of the
+  same metric, at N = ``banded_n`` and B = ``banded_batch``, with the largest relative difference;
+* ``kernel_overhead``: the bare kinematics kernel (one FK pass and one Jᵀg over the same
+  fine samples) against the time of one planner iteration, for B = ``pk_batch``;
+* ``memory``: peak RSS of a fresh process that plans the largest batch, and of this process;
+* ``bookshelf``: the MotionBenchMaker bookshelf problems (see :mod:`tgo.benchmarks`).
+
+Timings use ``torch.set_num_threads(threads)``; a quick mode shrinks repeats and sizes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import Tensor
+
+import pytorch_kinematics as pk
+
+from ..banded import BandedCholesky, banded_to_dense
+from ..planner import Planner, PlannerConfig, Weights, metric_band
+from ..robot import KinematicState, Robot
+from ..scene import Scene
+
+__all__ = ["PkPathRobot", "panda_problems", "timeit", "run"]
+
+
+def timeit(fn: Callable[[], object], repeats: int, warmup: int = 1) -> list[float]:
+    """Wall times (s) of ``repeats`` calls of ``fn`` after ``warmup`` calls."""
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t)
+    return out
+
+
+def _sync(device) -> None:
+    if torch.device(device).type == "cuda":
+        torch.cuda.synchronize()
+
+
+# ---------------------------------------------------------------------------------------------
+# the plain pytorch-kinematics path (the baseline of pk_ratio)
+
+
+class _PkState(KinematicState):
+    """A :class:`KinematicState` whose Jᵀg uses pk's per-link ``SerialChain.jacobian``."""
+
+    q: Tensor | None = None
+
+    def vjp(self, point_grads: Tensor) -> Tensor:
+        robot: PkPathRobot = self.robot
+        q = self.q
+        Bf = q.shape[0]
+        g = point_grads.reshape(Bf, -1, point_grads.shape[-1])  # (Bf, K, P)
+        axes = list(robot.task_axes)
+        out = q.new_zeros(Bf, robot.dof)
+        pw = self.points_world.transpose(0, 1)  # (Bf, K, 3)
+        for link, (serial, cols, points) in robot._serials(q).items():
+            J6, T = serial.jacobian(q[:, cols], ret_eef_pose=True)  # FK again, (Bf, 6, d), (Bf, 4, 4)
+            r = pw[:, points] - T[:, None, :3, 3]  # (Bf, k, 3) lever from the link origin
+            Jv, Jw = J6[:, None, :3], J6[:, None, 3:]  # (Bf, 1, 3, d)
+            Jp = Jv + torch.linalg.cross(Jw, r[..., None].expand_as(Jw.expand(-1, len(points), -1, -1)), dim=2)
+            Jp = Jp[:, :, axes]  # (Bf, k, P, d): one materialized Jacobian per point
+            out[:, cols] += torch.einsum("bkp,bkpd->bd", g[:, points], Jp)
+        return out.reshape(*self.batch_shape, -1)
+
+
+class PkPathRobot(Robot):
+    """``robot`` on the plain pytorch-kinematics path: FK by ``chain.forward_kinematics_tensor``
+    (float32-parsed constants) and Jacobians by one ``SerialChain`` per body link. For
+    benchmarks only; it plans like ``robot`` up to pk's 1e-8 m constant error."""
+
+    def __init__(self, robot: Robot):
+        self.__dict__.update(robot.__dict__)
+        self._cache = {}
+        self._pk_cache: dict = {}
+        self._point_links = [robot.end_effector_link, *robot.body.links]
+
+    def _pk(self, like: Tensor):
+        key = (like.device, like.dtype)
+        if key not in self._pk_cache:
+            chain = pk.build_chain_from_urdf(self._urdf).to(dtype=like.dtype, device=like.device)
+            base = pk.build_chain_from_urdf(self._urdf)  # SerialChain needs pk's default float32 chain
+            serials = {}
+            names = self.joint_names
+            for link in dict.fromkeys(self._point_links):
+                serial = pk.SerialChain(base, link).to(dtype=like.dtype, device=like.device)
+                cols = [names.index(j) for j in serial.get_joint_parameter_names()]
+                points = [k for k, l in enumerate(self._point_links) if l == link]
+                serials[link] = (serial, torch.tensor(cols, device=like.device), torch.tensor(points, device=like.device))
+            self._pk_cache[key] = (chain, serials)
+        return self._pk_cache[key]
+
+    def _serials(self, like: Tensor) -> dict:
+        return self._pk(like)[1]
+
+    def kinematics(self, q: Tensor, validate: bool = True) -> KinematicState:
+        if validate:
+            self.check_configuration(q)
+        c = self._consts(q)
+        chain = self._pk(q)[0]
+        qf = q.reshape(-1, self.dof)
+        T = chain.forward_kinematics_tensor(qf, analytical_grad=False)  # (F, Bf, 4, 4)
+        Tp = T[c["point_frame_idx"]]
+        pw = (Tp[..., :3, :3] @ c["point_offsets"][:, None, :, None]).squeeze(-1) + Tp[..., :3, 3]
+        Td = T[c["dof_frame_idx"]]
+        z = (Td[..., :3, :3] @ c["axes"][:, None, :, None]).squeeze(-1)
+        pos = pw[..., c["task_axes"]].transpose(0, 1)
+        st = _PkState(pos.reshape(*q.shape[:-1], *pos.shape[1:]), z, Td[..., :3, 3], pw, self, q.shape[:-1])
+        st.q = qf
+        return st
+
+
+# ---------------------------------------------------------------------------------------------
+# problems
+
+
+def panda_problems(robot: Robot, B: int, N: int, num_obstacles: int, seed: int = 0, dtype=torch.float64,
+                   device="cpu") -> tuple[Tensor, Scene]:
+    """B straight-line Panda trajectories (B, N, 7) between seeded random configurations, and per
+    problem ``num_obstacles`` spheres (r = 4-8 cm) scattered within 15 cm of the arm's path."""
+    g = torch.Generator().manual_seed(seed)
+    lo, hi = robot.lower, robot.upper
+    span = hi - lo
+    q0 = lo + span * (0.35 + 0.3 * torch.rand(B, robot.dof, generator=g, dtype=torch.float64))
+    q1 = lo + span * (0.35 + 0.3 * torch.rand(B, robot.dof, generator=g, dtype=torch.float64))
+    s = torch.linspace(0, 1, N, dtype=torch.float64)[None, :, None]
+    init = q0[:, None] + (q1 - q0)[:, None] * s
+    pts = robot.kinematics(init).positions[:, :, 1:]  # (B, N, U, 3) body points along the path
+    flat = pts.reshape(B, -1, 3)
+    pick = torch.randint(0, flat.shape[1], (B, num_obstacles), generator=g)
+    centers = torch.gather(flat, 1, pick[..., None].expand(-1, -1, 3))
+    centers = centers + 0.15 * (2 * torch.rand(B, num_obstacles, 3, generator=g, dtype=torch.float64) - 1)
+    radii = 0.04 + 0.04 * torch.rand(B, num_obstacles, generator=g, dtype=torch.float64)
+    scene = Scene.spheres(centers.to(dtype=dtype, device=device), radii.to(dtype=dtype, device=device))
+    return init.to(dtype=dtype, device=device), scene
+
+
+def _planner(cfg, robot: Robot, iterations: int | None = None) -> Planner:
+    return Planner(robot, PlannerConfig(
+        method=cfg.method, weights=Weights(*cfg.weights), iterations=int(iterations or cfg.iterations), tolerance=0.0,
+        step_size=cfg.step_size, max_backtracks=cfg.max_backtracks, subsamples=cfg.subsamples,
+        gradient=cfg.gradient,
+    ))
+
+
+# ---------------------------------------------------------------------------------------------
+# the items
+
+
+def _plan_timing(planner: Planner, init: Tensor, scene: Scene, repeats: int, device) -> dict:
+    res = {}
+
+    def once():
+        res["r"] = planner.plan(init, scene)
+        _sync(device)
+
+    times = timeit(once, repeats)
+    r = res["r"]
+    B, N, _ = init.shape
+    iters = float(r.cost.shape[1] - 1)  # iterations the batch ran (problems stop at the cap)
+    med = statistics.median(times)
+    return {
+        "B": B, "N": N, "iterations": iters, "median_ms": 1e3 * med, "min_ms": 1e3 * min(times),
+        "repeats": repeats, "ms_per_iteration": 1e3 * med / max(iters, 1.0),
+        "waypoint_iters_per_s": B * N * iters / med,
+        "collision_free_fraction": float(r.collision_free.double().mean()),
+    }
+
+
+def _kernel(robot: Robot, q: Tensor) -> Callable[[], Tensor]:
+    """One FK pass and one Jᵀg over the configurations q (..., D)."""
+    g = None
+
+    def run():
+        nonlocal g
+        st = robot.kinematics(q, validate=False)
+        if g is None:
+            g = torch.ones_like(st.positions)
+        return st.vjp(g)
+
+    return run
+
+
+def bench_banded(n: int, B: int, D: int, repeats: int, dtype, device) -> dict:
+    """The planner's metric solve M⁻¹G (M = KᵀWK/dt over n interior waypoints, G with D columns):
+    the banded Cholesky (factored once per plan, then one scan solve per iteration) against dense
+    ``torch.linalg.solve`` (one matrix at a time: the batched CPU call can hang, pytorch#142815)
+    and against a dense batched Cholesky (factor + ``cholesky_solve``)."""
+    gen = torch.Generator().manual_seed(0)
+    w = (0.01 + torch.rand(B, n + 2, generator=gen, dtype=torch.float64)).to(dtype=dtype, device=device)
+    band = metric_band(w, n + 2)  # the planner's own metric (KᵀWK/dt over the n interior waypoints)
+    rhs = torch.randn(B, n, D, generator=gen, dtype=torch.float64).to(dtype=dtype, device=device)
+    dense_M = banded_to_dense(band)  # (B, n, n)
+    out: dict = {}
+
+    def factor():
+        out["chol"] = BandedCholesky(band)
+        _sync(device)
+
+    def solve():
+        out["x"] = out["chol"].solve(rhs)
+        _sync(device)
+
+    def dense_lu():
+        out["y"] = torch.stack([torch.linalg.solve(dense_M[b], rhs[b]) for b in range(B)])
+        _sync(device)
+
+    def dense_chol():
+        out["z"] = torch.cholesky_solve(rhs, torch.linalg.cholesky(dense_M))
+        _sync(device)
+
+    t_factor = statistics.median(timeit(factor, repeats))
+    t_solve = statistics.median(timeit(solve, repeats))
+    t_lu = statistics.median(timeit(dense_lu, max(1, repeats // 2)))
+    t_chol = statistics.median(timeit(dense_chol, repeats))
+
+    def rel(a, b):
+        return float(((a - b).norm() / b.norm()).item())
+
+    return {
+        "N": n, "B": B, "columns": D,
+        "banded_factor_ms": 1e3 * t_factor, "banded_solve_ms": 1e3 * t_solve,
+        "dense_linalg_solve_ms": 1e3 * t_lu, "dense_cholesky_ms": 1e3 * t_chol,
+        "speedup_solve_vs_linalg_solve": t_lu / t_solve,
+        "speedup_factor_and_solve_vs_linalg_solve": t_lu / (t_factor + t_solve),
+        "speedup_solve_vs_dense_cholesky": t_chol / t_solve,
+        "max_rel_diff_vs_linalg_solve": rel(out["x"], out["y"]),
+        "max_rel_diff_vs_dense_cholesky": rel(out["x"], out["z"]),
+        "banded_rel_residual": rel(dense_M @ out["x"], rhs),
+    }
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+
+
+def memory_subprocess(B: int, cfg) -> dict:
+    """Peak RSS of a fresh interpreter that plans B Panda problems once."""
+    code = (
+        "import json,resource,torch,sys\n"
+        "from omegaconf import OmegaConf\n"
+        "from tgo.experiments import bench\n"
+        f"cfg=OmegaConf.create(json.loads({json.dumps(json.dumps(_plain(cfg)))}))\n"
+        f"torch.set_num_threads({int(cfg.threads)})\n"
+        "import tgo\n"
+        "robot=tgo.Robot.builtin('panda')\n"
+        f"init,scene=bench.panda_problems(robot,{B},cfg.waypoints,cfg.obstacles,dtype=getattr(torch,cfg.dtype),device=cfg.device)\n"
+        "base=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss/1024\n"
+        "bench._planner(cfg,robot,cfg.batched_iterations).plan(init,scene)\n"
+        "print(json.dumps({'before_plan_mb':base,'peak_rss_mb':resource.getrusage(resource.RUSAGE_SELF).ru_maxrss/1024}))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800)
+    if proc.returncode != 0:
+        return {"B": B, "error": proc.stderr[-2000:]}
+    return {"B": B, **json.loads(proc.stdout.strip().splitlines()[-1])}
+
+
+def _plain(cfg) -> dict:
+    from omegaconf import DictConfig, OmegaConf
+
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)
+    return dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else dict(cfg)
+
+
+def run(cfg, progress: Callable[[str], None] = print) -> dict:
+    """All items of the benchmark for the composed config ``cfg`` (see ``conf/bench.yaml``)."""
+    torch.set_num_threads(int(cfg.threads))
+    dtype = getattr(torch, cfg.dtype)
+    device = cfg.device
+    quick = bool(cfg.quick)
+    repeats = int(cfg.quick_repeats if quick else cfg.repeats)
+    sizes = list(cfg.quick_batch_sizes if quick else cfg.batch_sizes)
+    pk_batch = int(cfg.quick_pk_batch if quick else cfg.pk_batch)
+    robot = Robot.builtin("panda")
+    planner = _planner(cfg, robot)
+    out: dict = {"settings": {**_plain(cfg), "torch": torch.__version__, "body_spheres": robot.num_body_points,
+                              "device_name": torch.cuda.get_device_name() if torch.device(device).type == "cuda" else "cpu"}}
+    t0 = time.perf_counter()
+
+    progress("single_plan")
+    init, scene = panda_problems(robot, 1, cfg.waypoints, cfg.obstacles, dtype=dtype, device=device)
+    out["single_plan"] = _plan_timing(planner, init, scene, max(repeats, 3 if quick else 10), device)
+
+    progress("batched")
+    out["batched"] = {}
+    batched = _planner(cfg, robot, cfg.batched_iterations)
+    for B in sizes:
+        init, scene = panda_problems(robot, B, cfg.waypoints, cfg.obstacles, seed=B, dtype=dtype, device=device)
+        out["batched"][f"B{B}"] = _plan_timing(batched, init, scene, repeats if B <= 64 else max(1, repeats // 3), device)
+
+    progress("pk_ratio")
+    init, scene = panda_problems(robot, pk_batch, cfg.waypoints, cfg.obstacles, seed=pk_batch, dtype=dtype, device=device)
+    pk_robot = PkPathRobot(robot)
+    ours = _plan_timing(batched, init, scene, max(1, repeats // 2), device)
+    theirs = _plan_timing(_planner(cfg, pk_robot, cfg.batched_iterations), init, scene, max(1, repeats // 2), device)
+    fine = init.repeat_interleave(cfg.subsamples, 1)[:, : (cfg.waypoints - 1) * cfg.subsamples + 1]
+    k_ours = statistics.median(timeit(_kernel(robot, fine), repeats))
+    k_pk = statistics.median(timeit(_kernel(pk_robot, fine), max(1, repeats // 2)))
+    out["pk_ratio"] = {
+        "B": pk_batch, "tgo_median_ms": ours["median_ms"], "pk_median_ms": theirs["median_ms"],
+        "plan_speedup": theirs["median_ms"] / ours["median_ms"],
+        "kernel_tgo_ms": 1e3 * k_ours, "kernel_pk_ms": 1e3 * k_pk, "kernel_speedup": k_pk / k_ours,
+    }
+
+    progress("kernel_overhead")
+    evals = _evaluations_per_iteration(batched, init, scene)
+    out["kernel_overhead"] = {
+        "B": pk_batch, "fine_samples": int(fine.shape[0] * fine.shape[1]), "kernel_ms": 1e3 * k_ours,
+        "iteration_ms": ours["ms_per_iteration"], "overhead": ours["ms_per_iteration"] / (1e3 * k_ours),
+        "evaluations_per_iteration": evals,
+        "overhead_per_evaluation": ours["ms_per_iteration"] / (1e3 * k_ours) / max(evals, 1.0),
+    }
+
+    progress("banded_solve")
+    out["banded_solve"] = bench_banded(int(cfg.banded_n), int(cfg.quick_banded_batch if quick else cfg.banded_batch),
+                                       robot.dof, repeats, dtype, device)
+
+    progress("memory")
+    big = max(sizes)
+    out["memory"] = {"largest_batch": memory_subprocess(big, cfg), "this_process_peak_rss_mb": _peak_rss_mb()}
+
+    progress("bookshelf")
+    out["bookshelf"] = bookshelf(cfg, robot, dtype, device, quick)
+    out["total_s"] = time.perf_counter() - t0
+    return out
+
+
+def _evaluations_per_iteration(planner: Planner, init: Tensor, scene: Scene) -> float:
+    """Cost evaluations per iteration (the line search's tries), counted on one plan."""
+    count = {"n": 0}
+    orig = planner.evaluate
+
+    def counting(*a, **k):
+        count["n"] += 1
+        return orig(*a, **k)
+
+    planner.evaluate = counting
+    try:
+        r = planner.plan(init, scene)
+    finally:
+        del planner.evaluate
+    return (count["n"] - 1) / max(r.cost.shape[1] - 1, 1)
+
+
+def bookshelf(cfg, robot: Robot, dtype, device, quick: bool) -> dict:
+    """Success and time per MotionBenchMaker problem: CHOMP and tgo (no demonstrations, so W = I),
+    from a straight line, with one seed (a plain plan) and with ``seeds`` seeds planned anytime
+    (feasibility checked every ``check_every`` iterations). ``goal_first`` plans to
+    ``goal_ik[0]``, ``goal_clearest`` to the goal_ik with the largest body-sphere clearance."""
+    from ..benchmarks import clamp_to_limits, clearest_goal, load_motionbenchmaker, straight_line, without_immobile_spheres
+    from ..multistart import plan_multistart
+
+    robot = without_immobile_spheres(robot)  # spheres on joint 1's axis sit inside the robot stand
+    path = Path(cfg.bookshelf) if cfg.bookshelf else None
+    if path is None:
+        from .. import data_path
+
+        path = data_path("motionbenchmaker/bookshelf_small_panda.yaml")
+    problems = load_motionbenchmaker(path)
+    bs = cfg.bookshelf_planner
+    results: dict = {"settings": {**_plain(bs), "body_spheres": robot.num_body_points, "file": str(path)}}
+    goals = {}
+    for prob in problems:
+        i, clearance = clearest_goal(prob, robot)
+        g0 = robot.kinematics(prob.goal_ik[:1].to(robot.lower), validate=False).positions[:, 1:]
+        d0, _ = prob.scene.to(dtype=g0.dtype).signed_distance(g0[None])
+        goals[prob.name] = {"first": (0, float((d0[0] - robot.radii(g0)).min())), "clearest": (i, clearance)}
+    for method in ("chomp", "tgo"):
+        iterations = int(cfg.quick_bookshelf_iterations if quick else bs.iterations)
+        pcfg = PlannerConfig(method=method, weights=Weights(*bs.weights), iterations=iterations, step_size=bs.step_size,
+                             max_backtracks=bs.max_backtracks, subsamples=bs.subsamples, tolerance=bs.tolerance,
+                             gradient=bs.gradient)
+        planner = Planner(robot, pcfg)
+        for goal in (("clearest",) if quick else ("first", "clearest")):
+            for seeds in (1, int(bs.seeds)):
+                rows = []
+                for prob in problems:
+                    gi, clearance = goals[prob.name][goal]
+                    goal_q = clamp_to_limits(prob.goal_ik[gi], robot)
+                    init = straight_line(prob.start, goal_q, bs.waypoints).to(dtype=dtype, device=device)
+                    scene = prob.scene.to(dtype=dtype, device=device)
+                    t = time.perf_counter()
+                    if seeds == 1:
+                        r = planner.plan(init, scene)
+                        ok, iters = bool((r.collision_free & r.within_limits).item()), int(r.iterations.item())
+                    else:
+                        gen = torch.Generator().manual_seed(1)
+                        m = plan_multistart(planner, init, scene, seeds=seeds, scale=bs.seed_scale, generator=gen,
+                                            check_every=bs.check_every)
+                        ok, iters = bool(m.feasible.item()), m.iterations_run
+                    _sync(device)
+                    rows.append({"problem": prob.name, "goal_index": gi, "goal_clearance_m": clearance, "success": ok,
+                                 "time_s": time.perf_counter() - t, "iterations": iters})
+                results[f"{method}_goal_{goal}_seeds{seeds}"] = {
+                    "solved": sum(r["success"] for r in rows), "of": len(rows),
+                    "solved_under_1s": sum(r["success"] and r["time_s"] < 1.0 for r in rows),
+                    "median_s": statistics.median(r["time_s"] for r in rows), "problems": rows,
+                }
+    return results
+
+
+def summary(result: dict) -> str:
+    """A few lines with the headline numbers of a :func:`run` result."""
+    lines = [f"single plan: {result['single_plan']['median_ms']:.1f} ms median "
+             f"({result['single_plan']['ms_per_iteration']:.2f} ms/iteration)"]
+    for k, v in result["batched"].items():
+        lines.append(f"batched {k}: {v['waypoint_iters_per_s']:.0f} waypoint-iterations/s ({v['median_ms']:.0f} ms)")
+    p = result["pk_ratio"]
+    lines.append(f"vs pytorch-kinematics path at B={p['B']}: plan {p['plan_speedup']:.2f}x, kernel {p['kernel_speedup']:.2f}x")
+    k = result["kernel_overhead"]
+    lines.append(f"kernel overhead: {k['overhead']:.2f}x per iteration ({k['evaluations_per_iteration']:.2f} evaluations/iteration)")
+    b = result["banded_solve"]
+    lines.append(f"banded solve: {b['speedup_solve_vs_linalg_solve']:.1f}x vs torch.linalg.solve "
+                 f"({b['speedup_factor_and_solve_vs_linalg_solve']:.1f}x with the factorization), "
+                 f"rel diff {b['max_rel_diff_vs_linalg_solve']:.1e}")
+    m = result["memory"]["largest_batch"]
+    lines.append(f"memory: B={m['B']} peak RSS {m.get('peak_rss_mb', float('nan')):.0f} MB")
+    for k, v in result["bookshelf"].items():
+        if k == "settings":
+            continue
+        lines.append(f"bookshelf {k}: {v['solved']}/{v['of']} solved, {v['solved_under_1s']} under 1 s, median {v['median_s']:.2f} s")
+    return "\n".join(lines)
