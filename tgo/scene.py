@@ -127,7 +127,11 @@ def _box_sdf(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor, Tensor]
     inside."""
 
     def all_dist(x, p):
-        local = torch.einsum("bqkp,bkpr->bqkr", x[:, :, None, :] - p["centers"][:, None], p["rotations"])
+        R = p["rotations"]  # (B, K, P, P)
+        B, K, P = R.shape[:3]
+        # local coordinates of every point in every box with one batched matmul (no (B, q, K, P) diff)
+        local = (x @ R.permute(0, 2, 1, 3).reshape(B, P, K * P)).reshape(*x.shape[:2], K, P)
+        local = local - torch.einsum("bkp,bkpr->bkr", p["centers"], R)[:, None]
         q = local.abs() - p["half_sizes"][:, None]
         return torch.linalg.vector_norm(q.clamp_min(0), dim=-1) + q.amax(-1).clamp_max(0)
 
@@ -163,7 +167,12 @@ def _cylinder_sdf(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor, Te
         return a, radial, torch.linalg.vector_norm(radial, dim=-1)
 
     def all_dist(x, p):
-        a, _, rho = split(x[:, :, None, :], p["centers"][:, None], p["axes"][:, None])
+        c, u = p["centers"], p["axes"]  # (B, K, 3)
+        # a = (x − c)·u and ρ² = ‖x − c‖² − a² from batched matmuls (selection only; the nearest
+        # cylinder's distance is then evaluated exactly by one())
+        a = x @ u.transpose(1, 2) - (c * u).sum(-1)[:, None]  # (B, q, K)
+        d2 = (x * x).sum(-1, keepdim=True) - 2 * x @ c.transpose(1, 2) + (c * c).sum(-1)[:, None]
+        rho = (d2 - a * a).clamp_min(0).sqrt()
         q1, q2 = rho - p["radii"][:, None], a.abs() - p["half_lengths"][:, None]
         return torch.sqrt(q1.clamp_min(0).pow(2) + q2.clamp_min(0).pow(2)) + torch.maximum(q1, q2).clamp_max(0)
 
