@@ -21,10 +21,7 @@ from tgo.benchmarks import (
     without_immobile_spheres,
 )
 
-BOOKSHELF = Path(os.environ.get(
-    "TGO_MOTIONBENCHMAKER",
-    Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "motionbenchmaker" / "bookshelf_small_panda.yaml",
-))
+BOOKSHELF = Path(os.environ.get("TGO_MOTIONBENCHMAKER", tgo.data_path("motionbenchmaker/bookshelf_small_panda.yaml")))
 needs_bookshelf = pytest.mark.skipif(not BOOKSHELF.is_file(), reason=f"{BOOKSHELF} not found")
 
 

@@ -22,7 +22,7 @@ Example::
 
     import torch, tgo
     from tgo.benchmarks import load_motionbenchmaker, straight_line, without_immobile_spheres
-    problems = load_motionbenchmaker("../shared/benchmarks/motionbenchmaker/bookshelf_small_panda.yaml")
+    problems = load_motionbenchmaker(tgo.data_path("motionbenchmaker/bookshelf_small_panda.yaml"))
     p = problems[0]                                   # p.name == "bookshelf_small_panda/0"
     robot = without_immobile_spheres(tgo.Robot.builtin("panda"))
     init = straight_line(p.start, p.goal_ik[0], 64)   # (1, 64, 7)
