@@ -6,6 +6,7 @@ quick: false
 device: cpu
 dtype: float64
 threads: 2
+compile: false           # torch.compile the forward kinematics (Robot.compile_kinematics)
 out: bench.json          # relative to the working directory
 repeats: 10
 batch_sizes: [1, 16, 64, 256]

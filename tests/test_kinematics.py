@@ -373,3 +373,18 @@ def test_compile_matches_eager():
     for Bf, dtype in ((64, torch.float64), (5, torch.float64)):
         q = _random_q(_robot("panda").lower, _robot("panda").upper, Bf, seed=6, dtype=dtype)
         torch.testing.assert_close(compiled.forward(q), eager.forward(q), atol=1e-13, rtol=0)
+
+
+@pytest.mark.slow
+def test_robot_compile_kinematics_switch():
+    """Robot.compile_kinematics routes the FK through torch.compile; results are unchanged."""
+    robot = tgo.Robot.builtin("planar3")
+    q = torch.rand(64, robot.dof, dtype=torch.float64)
+    eager = robot.kinematics(q).positions
+    assert robot.compile_kinematics is False
+    robot.compile_kinematics = True
+    try:
+        compiled = robot.kinematics(q).positions
+    finally:
+        robot.compile_kinematics = False
+    assert (compiled - eager).abs().max() < 1e-12

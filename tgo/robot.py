@@ -766,6 +766,16 @@ class Robot:
             )
         return self._cache[key]
 
+    @property
+    def compile_kinematics(self) -> bool:
+        """Run the forward kinematics under ``torch.compile`` (off by default; the first call
+        compiles, later calls with new shapes may recompile)."""
+        return self._tree.compile
+
+    @compile_kinematics.setter
+    def compile_kinematics(self, value: bool) -> None:
+        self._tree.compile = bool(value)
+
     def limits(self, like: Tensor) -> tuple[Tensor, Tensor]:
         """Joint limits (D,), (D,) on ``like``'s device and dtype."""
         c = self._consts(like)

@@ -300,6 +300,7 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
     sizes = list(cfg.quick_batch_sizes if quick else cfg.batch_sizes)
     pk_batch = int(cfg.quick_pk_batch if quick else cfg.pk_batch)
     robot = Robot.builtin("panda")
+    robot.compile_kinematics = bool(cfg.compile)
     planner = _planner(cfg, robot)
     out: dict = {"settings": {**_plain(cfg), "torch": torch.__version__, "body_spheres": robot.num_body_points,
                               "device_name": torch.cuda.get_device_name() if torch.device(device).type == "cuda" else "cpu"}}
