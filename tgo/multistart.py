@@ -61,10 +61,6 @@ class MultiStartResult:
         return b * self.seeds + s
 
 
-def _repeat(t: Tensor, S: int) -> Tensor:
-    return t.repeat_interleave(S, 0)
-
-
 def smooth_perturbations(planner: Planner, base: Tensor, seeds: int, scale=0.3, guide=None,
                          generator: torch.Generator | None = None) -> Tensor:
     """Perturbations δ (B, S, N, D) of the base trajectories (B, N, D): δ[:, 0] = 0 and, for
@@ -136,30 +132,31 @@ def multistart_initial(planner: Planner, init: Tensor, guide=None, seeds: int = 
     return starts.reshape(B * S, N, D)
 
 
-def _expand_guide(guide, B: int, S: int):
-    if guide is None or S == 1 or guide.mean_ee.shape[0] == 1:
+def _take_guide(guide, problems: Tensor, B: int):
+    """The guide's distributions for the rows of ``problems`` (a batch-1 guide is shared)."""
+    if guide is None or guide.mean_ee.shape[0] == 1:
         return guide
     if guide.mean_ee.shape[0] != B:
         raise ValueError(f"guide: expected a batch of 1 or {B} distributions, got {guide.mean_ee.shape[0]}")
     values = {f.name: getattr(guide, f.name) for f in dataclasses.fields(guide)}
-    return type(guide)(**{k: None if v is None else _repeat(v, S) for k, v in values.items()})
+    return type(guide)(**{k: None if v is None else v[problems] for k, v in values.items()})
 
 
-def _expand_weights(weights, B: int, S: int):
-    if weights is None or S == 1 or isinstance(weights, Weights):
+def _take_weights(weights, problems: Tensor, B: int):
+    """Per-problem weights (B, 4) for the rows of ``problems``; shared weights stay as they are."""
+    if weights is None or isinstance(weights, Weights):
         return weights  # the same for every problem
     w = torch.as_tensor(weights)
     if w.ndim == 2 and w.shape[0] == B and B > 1:
-        return _repeat(w, S)
+        return w[problems.to(w.device)]
     return w  # (4,) or (1, 4): broadcast; a wrong shape is reported by the planner
 
 
-def _take_guide(guide, rows: Tensor):
-    """The guide's distributions for the expanded rows (a batch-1 guide is shared)."""
-    if guide is None or guide.mean_ee.shape[0] == 1:
-        return guide
-    values = {f.name: getattr(guide, f.name) for f in dataclasses.fields(guide)}
-    return type(guide)(**{k: None if v is None else v[rows] for k, v in values.items()})
+def _take_scene(scene: Scene, problems: Tensor) -> Scene:
+    if scene.batch_size == 1:
+        return scene
+    device = next((p["valid"].device for p in scene.primitives.values()), problems.device)
+    return scene.take(problems.to(device))
 
 
 def _plan_in_rounds(planner: Planner, starts: Tensor, scene: Scene, guide, weights, B: int, S: int, every: int):
@@ -174,13 +171,11 @@ def _plan_in_rounds(planner: Planner, starts: Tensor, scene: Scene, guide, weigh
     converged = torch.zeros(B * S, dtype=torch.bool, device=starts.device)
     active = torch.ones(B, dtype=torch.bool, device=starts.device)
     problem = torch.arange(B, device=starts.device).repeat_interleave(S)  # problem of every row
-    w = None if weights is None else torch.as_tensor(weights, dtype=starts.dtype, device=starts.device)
     ran = 0
     while ran < planner.config.iterations and bool(active.any()):
         rows = active[problem].nonzero().squeeze(1)
-        sc = scene if scene.batch_size == 1 else scene.take(problem[rows].to(_scene_device(scene)))
-        wr = w[problem[rows]] if w is not None and w.ndim == 2 and w.shape[0] == B and B > 1 else w
-        res = sub.plan(traj[rows], sc, _take_guide(guide, problem[rows]), wr)
+        p = problem[rows]
+        res = sub.plan(traj[rows], _take_scene(scene, p), _take_guide(guide, p, B), _take_weights(weights, p, B))
         traj[rows] = res.trajectory
         cost[rows] = res.cost[:, -1]
         ok[rows] = res.collision_free & res.within_limits
@@ -220,9 +215,8 @@ def plan_multistart(planner: Planner, init: Tensor, scene: Scene, guide=None, we
         traj_all, final, ok, ran = _plan_in_rounds(planner, starts, scene, guide, weights, B, S, check_every)
         res = None
     else:
-        rows = torch.arange(B, device=init.device).repeat_interleave(S)
-        scene_s = scene if scene.batch_size == 1 or S == 1 else scene.take(rows.to(_scene_device(scene)))
-        res = planner.plan(starts, scene_s, _expand_guide(guide, B, S), _expand_weights(weights, B, S))
+        p = torch.arange(B, device=init.device).repeat_interleave(S)  # problem of every row
+        res = planner.plan(starts, _take_scene(scene, p), _take_guide(guide, p, B), _take_weights(weights, p, B))
         traj_all, final, ok = res.trajectory, res.cost[:, -1], res.collision_free & res.within_limits
         ran = int(res.cost.shape[1] - 1)
     final = final.reshape(B, S)
@@ -243,9 +237,3 @@ def plan_multistart(planner: Planner, init: Tensor, scene: Scene, guide=None, we
         seeds=S,
         iterations_run=ran,
     )
-
-
-def _scene_device(scene: Scene):
-    for p in scene.primitives.values():
-        return p["valid"].device
-    return None
