@@ -169,24 +169,10 @@ def _positive(value, where: str, count: int | None = None) -> Tensor:
     return t
 
 
-def _problem(set_name: str, index: int, entry: Any) -> BenchmarkProblem:
-    name = f"{set_name}/{index}"
-    where = f"motionbenchmaker {name}"
-    start = _floats(_get(entry, "start", where), f"{where}: start")
-    if start.ndim != 1 or start.numel() == 0:
-        raise ValueError(f"{where}: start: expected a list of joint values, got shape {tuple(start.shape)}")
-    goals = _get(entry, "goal_ik", where)
-    if not isinstance(goals, list) or not goals:
-        raise ValueError(f"{where}: goal_ik: expected a non-empty list of joint configurations, got {goals!r}")
-    goal_ik = torch.stack([_floats(g, f"{where}: goal_ik[{i}]", start.numel()) for i, g in enumerate(goals)])
-
-    gp = _get(entry, "goal_pose", where)
-    pos = _floats(_get(gp, "position_xyz", f"{where}: goal_pose"), f"{where}: goal_pose.position_xyz", 3)
-    quat = _floats(_get(gp, "quaternion_wxyz", f"{where}: goal_pose"), f"{where}: goal_pose.quaternion_wxyz", 4)
-    quaternion_matrix(quat, f"{where}: goal_pose.quaternion_wxyz")  # validates the norm
-    goal_pose = torch.cat([pos, quat / torch.linalg.vector_norm(quat)])
-
-    obstacles = _get(entry, "obstacles", where) or {}
+def obstacle_scene(obstacles: Any, where: str) -> tuple[Scene, list[str]]:
+    """A :class:`tgo.Scene` and the obstacle names (cuboids first, then cylinders, in file
+    order) of a world mapping ``{cuboid: {name: {dims, pose}}, cylinder: {name: {radius,
+    height, pose}}}`` (cuRobo / MotionBenchMaker form; poses are x y z qw qx qy qz)."""
     if not isinstance(obstacles, dict):
         raise ValueError(f"{where}: obstacles: expected a mapping type -> {{name: spec}}, got {type(obstacles).__name__}")
     unknown = sorted(str(k) for k in obstacles if k not in OBSTACLE_TYPES)
@@ -226,6 +212,27 @@ def _problem(set_name: str, index: int, entry: Any) -> BenchmarkProblem:
             names.append(str(oname))
         parts.append(Scene.cylinders(torch.stack(c), torch.stack(r), torch.stack(hl), torch.stack(ax)))
     scene = Scene.merge(parts) if parts else Scene.empty(3)
+    return scene, names
+
+
+def _problem(set_name: str, index: int, entry: Any) -> BenchmarkProblem:
+    name = f"{set_name}/{index}"
+    where = f"motionbenchmaker {name}"
+    start = _floats(_get(entry, "start", where), f"{where}: start")
+    if start.ndim != 1 or start.numel() == 0:
+        raise ValueError(f"{where}: start: expected a list of joint values, got shape {tuple(start.shape)}")
+    goals = _get(entry, "goal_ik", where)
+    if not isinstance(goals, list) or not goals:
+        raise ValueError(f"{where}: goal_ik: expected a non-empty list of joint configurations, got {goals!r}")
+    goal_ik = torch.stack([_floats(g, f"{where}: goal_ik[{i}]", start.numel()) for i, g in enumerate(goals)])
+
+    gp = _get(entry, "goal_pose", where)
+    pos = _floats(_get(gp, "position_xyz", f"{where}: goal_pose"), f"{where}: goal_pose.position_xyz", 3)
+    quat = _floats(_get(gp, "quaternion_wxyz", f"{where}: goal_pose"), f"{where}: goal_pose.quaternion_wxyz", 4)
+    quaternion_matrix(quat, f"{where}: goal_pose.quaternion_wxyz")  # validates the norm
+    goal_pose = torch.cat([pos, quat / torch.linalg.vector_norm(quat)])
+
+    scene, names = obstacle_scene(_get(entry, "obstacles", where) or {}, where)
     frame = gp.get("frame") if isinstance(gp, dict) else None
     return BenchmarkProblem(name, start, goal_ik, goal_pose, scene, tuple(names), frame, entry.get("world_frame"))
 

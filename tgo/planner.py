@@ -181,13 +181,16 @@ class PlanResult:
     within_limits: Tensor  # (B,)
     method: str = "tgo"
     history: Tensor | None = None  # (B, T+1, N, D) trajectories per iteration, if recorded
+    # (B,) a trial step met a NaN or inf cost and was backed off: ``trajectory`` is then the
+    # best finite one the optimizer reached (never NaN), not necessarily a converged one
+    backed_off: Tensor | None = None
 
     def __getitem__(self, b: int) -> "PlanResult":
-        pick = lambda t: t[b : b + 1]
+        pick = lambda t: None if t is None else t[b : b + 1]
         return PlanResult(
             pick(self.trajectory), pick(self.initial), pick(self.cost), {k: pick(v) for k, v in self.costs.items()},
             pick(self.iterations), pick(self.converged), pick(self.collision_free), pick(self.min_clearance),
-            pick(self.within_limits), self.method, None if self.history is None else pick(self.history),
+            pick(self.within_limits), self.method, pick(self.history), pick(self.backed_off),
         )
 
 
@@ -404,12 +407,14 @@ class Planner:
     # ------------------------------------------------------------------ the optimizer
     def _iterate(self, problem: "Problem", traj, C, vals, g, eta):
         """One covariant step with a backtracking line search for a batch of problems.
-        Returns the new (traj, C, vals, g), which problems stepped, which are done, and the
-        accepted (or last tried) step sizes."""
+        Returns the new (traj, C, vals, g), which problems stepped, which are done, the
+        accepted (or last tried) step sizes, and which problems met a non-finite trial cost
+        (those trials are rejected like any other failed Armijo test: the step is halved)."""
         cfg = self.config
         d = problem.chol.solve(g[:, 1:-1])  # (b, n, D)
         slope = (g[:, 1:-1] * d).sum((1, 2))  # (b,) ≥ 0 since M is SPD
         pending = torch.ones_like(C, dtype=torch.bool)
+        nonfinite = torch.zeros_like(pending)
         new = [traj, C, vals, g]
         trial = eta.clone()
         for _ in range(cfg.max_backtracks):
@@ -419,7 +424,9 @@ class Planner:
             cand[:, 1:-1] = cand[:, 1:-1] - trial[p, None, None] * d[p]
             cand = self._project_limits(cand, sub.chol)
             Cc, vc, gc = self.evaluate(cand, sub.terms, sub.weights)
-            ok = torch.isfinite(Cc) & (Cc <= C[p] - cfg.armijo * trial[p] * slope[p])
+            finite = torch.isfinite(Cc) & torch.isfinite(gc).flatten(1).all(1)
+            nonfinite = nonfinite.index_put((p,), nonfinite[p] | ~finite)
+            ok = finite & (Cc <= C[p] - cfg.armijo * trial[p] * slope[p])
             acc = p[ok]
             for k, value in enumerate((cand, Cc, vc, gc)):
                 new[k] = new[k].index_put((acc,), value[ok])
@@ -430,16 +437,21 @@ class Planner:
         stepped = ~pending
         rel = (C - new[1]) / C.abs().clamp_min(1e-12)
         done = pending | (rel < cfg.tolerance)
-        return new, stepped, done, trial
+        return new, stepped, done, trial, nonfinite
 
-    def plan(self, init: Tensor, scene: Scene, guide=None, weights=None, record: bool = False) -> PlanResult:
+    def plan(self, init: Tensor, scene: Scene, guide=None, weights=None, record: bool = False, callback=None) -> PlanResult:
         """Optimize a batch of trajectories.
 
         init (B, N, D): initial trajectories; rows 0 and N-1 are the fixed start and goal.
         scene: obstacles, batch B or 1. guide: a :class:`tgo.ConditionalDistribution` over the
         same N waypoints, batch B or 1 (required for the demonstration term and the tgo metric).
         weights: :class:`Weights`, (4,) or (B, 4). record: keep the trajectory of every
-        iteration in ``result.history``."""
+        iteration in ``result.history``. callback: called after every iteration as
+        ``callback(iteration, cost (B,), active (B,))`` (e.g. to drive a progress bar).
+
+        A trial step whose cost or gradient is NaN or inf is rejected and the step size backed
+        off; ``result.backed_off`` flags those problems. The returned trajectories are always
+        finite: they are the lowest-cost finite iterates."""
         cfg = self.config
         self._check_inputs(init, guide)
         B, N, _ = init.shape
@@ -463,7 +475,11 @@ class Planner:
         traj = self._project_limits(init, chol)
         C, vals, g = self.evaluate(traj, terms, lam)
         if not torch.isfinite(C).all():
-            raise ValueError("initial trajectory: the cost is not finite; check the guide distribution and the scene")
+            b = int((~torch.isfinite(C)).nonzero()[0])
+            raise ValueError(f"initial trajectory: the cost is not finite (problem {b}: {vals[b].tolist()} for "
+                             f"{list(TERM_NAMES)}); check the guide distribution and the scene")
+        backed_off = ~torch.isfinite(g).flatten(1).all(1)  # a NaN gradient: no step can be taken
+        g = torch.where(backed_off[:, None, None], torch.zeros_like(g), g)
         eta = like.new_full((B,), cfg.step_size)
         active = torch.ones(B, dtype=torch.bool, device=like.device)
         iters = torch.zeros(B, dtype=torch.long, device=like.device)
@@ -472,7 +488,8 @@ class Planner:
         for _ in range(cfg.iterations):
             idx = active.nonzero().squeeze(1)
             problem = Problem(terms, chol, lam).take(idx)
-            new, stepped, done, trial = self._iterate(problem, traj[idx], C[idx], vals[idx], g[idx], eta[idx])
+            new, stepped, done, trial, nonfinite = self._iterate(problem, traj[idx], C[idx], vals[idx], g[idx], eta[idx])
+            backed_off = backed_off.index_put((idx,), backed_off[idx] | nonfinite)
             traj, C, vals, g = (t.index_put((idx,), v) for t, v in zip((traj, C, vals, g), new))
             eta = eta.index_put((idx,), torch.where(stepped, (trial * cfg.step_growth).clamp_max(cfg.max_step_size), eta[idx]))
             iters = iters.index_put((idx,), iters[idx] + stepped.long())
@@ -481,6 +498,8 @@ class Planner:
             hist_terms.append(vals)
             if record:
                 hist_traj.append(traj)
+            if callback is not None:
+                callback(len(hist_total) - 1, C, active)
             if not bool(active.any()):
                 break
 
@@ -498,4 +517,5 @@ class Planner:
             within_limits=self.robot.within_limits(traj).all(-1),
             method=cfg.method.value,
             history=torch.stack(hist_traj, 1) if record else None,
+            backed_off=backed_off,
         )

@@ -58,8 +58,14 @@ def load_point_cloud(path: str | Path) -> np.ndarray:
         pts = _read_pcd(path)
     elif suffix in (".xyz", ".txt", ".csv"):
         text = path.read_text()
-        delim = "," if "," in text.split("\n", 1)[0] else None
-        pts = np.loadtxt(path, delimiter=delim, ndmin=2, comments="#")[:, :3]
+        rows = [l for l in text.splitlines() if l.strip() and not l.lstrip().startswith("#")]
+        if not rows:
+            return np.zeros((0, 3))
+        delim = "," if "," in rows[0] else None
+        pts = np.loadtxt(path, delimiter=delim, ndmin=2, comments="#")
+        if pts.shape[1] < 3:
+            raise ValueError(f"point cloud: {path}: expected 3-D points (x y z per row), got {pts.shape[1]} columns")
+        pts = pts[:, :3]
     else:
         raise ValueError(f"point cloud: unsupported file type '{suffix}' ({path}), expected one of {POINT_CLOUD_SUFFIXES}")
     pts = pts[np.isfinite(pts).all(1)]

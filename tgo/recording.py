@@ -31,6 +31,7 @@ Entity layout (all paths without a leading slash):
 * ``world/distribution/covariance``  static ``Ellipsoids3D``, one per waypoint (``every``)
 * ``world/obstacles``                static ``Ellipsoids3D`` spheres
 * ``world/points`` (or any entity)   static ``Points3D`` point cloud
+* ``world/scene/{sphere,box,cylinder}`` static primitives of a :class:`tgo.Scene` (:meth:`Recording.log_scene`)
 * ``world/plans/{name}/ee``          EE path per optimizer iteration, timeline ``iteration``
 * ``world/arm/{name}``               arm line strip through the link origins, timeline ``waypoint``
 * ``world/arm/{name}/joints``        ``Points3D`` at the link origins, timeline ``waypoint``
@@ -123,6 +124,15 @@ def _rotmat_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
             s = 2.0 * np.sqrt(max(1.0 + m[2, 2] - m[0, 0] - m[1, 1], 1e-300))
             q[k] = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
     return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def _z_to(a: np.ndarray) -> np.ndarray:
+    """A rotation matrix whose third column is the unit vector ``a``."""
+    a = a / np.linalg.norm(a)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, a)
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(a, x), a], 1)
 
 
 def covariance_ellipsoids(
@@ -345,6 +355,40 @@ class Recording:
             rr.Points3D(p, colors=[color if color is not None else COLORS["points"]], radii=r),
             static=True,
         )
+
+    def log_scene(self, scene, entity: str = "world/scene", color: Sequence[int] | None = None) -> list[str]:
+        """Static primitives of problem 0 of a :class:`tgo.Scene`: spheres as ``Ellipsoids3D``,
+        oriented boxes as ``Boxes3D`` and cylinders as ``Cylinders3D`` at ``{entity}/{type}``
+        (planar scenes are lifted to z = 0, boxes with a thin z extent). Returns the entities."""
+        col = [color if color is not None else COLORS["obstacle"][:3] + (120,)]
+        out = []
+        for kind, params in scene.primitives.items():
+            valid = _np(params["valid"][0]).astype(bool)
+            if not valid.any():
+                continue
+            c = _lift(_np(params["centers"][0])[valid], "centers").reshape(-1, 3)
+            ent = f"{entity}/{kind}"
+            if kind == "sphere":
+                self.log_spheres(c, _np(params["radii"][0])[valid], entity=ent, color=col[0])
+            elif kind == "box":
+                h = _np(params["half_sizes"][0])[valid]
+                R = _np(params["rotations"][0])[valid]
+                if h.shape[1] == 2:  # planar: lift to 3-D
+                    h = np.concatenate([h, np.full((len(h), 1), 0.005)], 1)
+                    R3 = np.tile(np.eye(3), (len(R), 1, 1))
+                    R3[:, :2, :2] = R
+                    R = R3
+                quat = _rotmat_to_quat_xyzw(R)
+                self._rec().log(ent, rr.Boxes3D(centers=c, half_sizes=h, quaternions=quat, colors=col,
+                                                fill_mode=rr.components.FillMode.Solid), static=True)
+            elif kind == "cylinder":
+                u = _np(params["axes"][0])[valid]
+                quat = _rotmat_to_quat_xyzw(np.stack([_z_to(a) for a in u]))
+                self._rec().log(ent, rr.Cylinders3D(centers=c, radii=_np(params["radii"][0])[valid],
+                                                    lengths=2 * _np(params["half_lengths"][0])[valid],
+                                                    quaternions=quat, colors=col), static=True)
+            out.append(ent)
+        return out
 
     # ------------------------------------------------------------------ temporal data
     def log_iterations(

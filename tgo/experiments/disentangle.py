@@ -691,6 +691,7 @@ def _plan_batches(robot, cfg_planner, init, scene_list, cond, batch: int, record
         iterations=cat(lambda p: p.iterations), converged=cat(lambda p: p.converged),
         collision_free=cat(lambda p: p.collision_free), min_clearance=cat(lambda p: p.min_clearance),
         within_limits=cat(lambda p: p.within_limits), method=parts[0].method, history=None,
+        backed_off=cat(lambda p: p.backed_off),
     )
 
 

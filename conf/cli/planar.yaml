@@ -1,0 +1,7 @@
+# Planner settings for `tgo plan --config conf/cli/planar.yaml` on the planar 3-link arm: those
+# of the planar experiment (conf/planar.yaml, conf/weights/planar.yaml).
+method: tgo
+iterations: 200
+step_size: 1.0
+max_backtracks: 12
+weights: {smooth: 1.0, obs: 1000.0, demo: 0.01, man: 0.0}

@@ -1,0 +1,2 @@
+- iterations
+- 50

@@ -1,0 +1,2 @@
+iterations: 50
+learning_rate: 0.1

@@ -1,0 +1,3 @@
+spheres:
+  - {name: ball, center: [0.9, 0.6], radius: 0.1
+boxes: [

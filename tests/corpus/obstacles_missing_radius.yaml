@@ -1,0 +1,2 @@
+spheres:
+  - {name: ball, center: [0.9, 0.6]}

@@ -1,0 +1,2 @@
+units: m
+spheres: []

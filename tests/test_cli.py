@@ -1,0 +1,226 @@
+"""The ``tgo`` command-line tool: the malformed-input corpus, exit codes, outputs and ``tgo info``.
+
+Each corpus case (tests/corpus/cases.yaml) runs ``tgo.cli.main`` in-process and must exit with
+code 2, print its expected message on one error line, show no traceback and leave no output file
+(nor a staging folder) behind. A few cases also run through the installed console script.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import tgo
+from tgo import cli
+from tgo.recording import read_recording
+
+CORPUS = Path(__file__).parent / "corpus"
+CASES = yaml.safe_load((CORPUS / "cases.yaml").read_text())["cases"]
+PLANAR = ["--robot", "planar3", "--demos", str(tgo.data_path("planar_demos.npz"))]
+
+
+def run(argv, capsys):
+    code = cli.main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def _argv(template: str, out: Path) -> list[str]:
+    return shlex.split(template.format(corpus=CORPUS, data=tgo.data_path(""), out=out))
+
+
+def test_corpus_holds_at_least_30_malformed_files():
+    files = {p.name for p in CORPUS.iterdir()} - {"cases.yaml", "make_corpus.py", "README.md"}
+    good = {"demos_ok.npz", "csv_ok_a.csv", "csv_ok_b.csv", "csv_with_context.csv", "two_link.urdf"}
+    malformed = files - good
+    assert len(malformed) >= 30, sorted(malformed)
+    referenced = {Path(w).name for args, _ in CASES.values() for w in shlex.split(args) if "{corpus}/" in w}
+    unused = malformed - referenced
+    assert not unused, f"corpus files no case uses: {sorted(unused)}"
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_malformed_input(name, tmp_path, capsys):
+    template, message = CASES[name]
+    out = tmp_path / "out"
+    code, stdout, stderr = run(_argv(template, out), capsys)
+    assert code == cli.EXIT_INPUT, (code, stderr)
+    assert message in stderr, stderr
+    assert "Traceback" not in stderr and "Traceback" not in stdout
+    errors = [l for l in stderr.splitlines() if "error:" in l]
+    assert len(errors) == 1, stderr
+    assert not out.exists(), "bad input must leave no output folder"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [], "no staging folder may be left behind"
+
+
+def test_plan_writes_every_output(tmp_path, capsys):
+    out = tmp_path / "run"
+    obstacles = tmp_path / "scene.yaml"
+    obstacles.write_text("spheres:\n  - {name: ball, center: [0.9, 0.6], radius: 0.1}\n")
+    code, stdout, stderr = run(["plan", *PLANAR, "--obstacles", obstacles, "--iterations", 60, "--out", out], capsys)
+    assert code == cli.EXIT_OK, stderr
+    assert "collision-free" in stdout and "NOT" not in stdout
+    assert sorted(p.name for p in out.iterdir()) == sorted(cli.OUTPUT_FILES)
+    with np.load(out / "trajectory.npz", allow_pickle=False) as f:
+        q, t = f["q"], f["time"]
+        assert [str(n) for n in f["joint_names"]] == ["joint1", "joint2", "joint3"]
+    assert q.shape == (64, 3) and np.isfinite(q).all()
+    assert t[0] == 0 and np.all(np.diff(t) > 0)
+    csv = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
+    assert (out / "trajectory.csv").read_text().splitlines()[0] == "time,joint1,joint2,joint3"
+    np.testing.assert_allclose(csv, np.hstack([t[:, None], q]), rtol=1e-9, atol=1e-9)
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["collision_free"] is True and m["min_clearance_m"] > 0 and m["backed_off"] is False
+    assert m["obstacles"] == {"sphere": 1} and m["planner"]["method"] == "tgo"
+    # the plan in the files is the planner's: re-check its clearance independently of the CLI
+    robot = tgo.Robot.builtin("planar3")
+    import torch
+
+    scene = tgo.Scene.spheres(torch.tensor([[0.9, 0.6]], dtype=torch.float64), torch.tensor([0.1], dtype=torch.float64))
+    free, clearance = tgo.collision_check(robot, scene, torch.as_tensor(q)[None])
+    assert bool(free[0]) and abs(float(clearance[0]) - m["min_clearance_m"]) < 1e-12
+    info = read_recording(out / "plan.rrd")
+    for entity in ("world/demos/0", "world/distribution/covariance", "world/scene/sphere", "world/paths/tgo", "costs/tgo/total"):
+        assert entity in info["entities"], entity
+    assert "tgo plan (tgo)" in stderr  # the progress bar
+
+
+def test_plan_that_is_not_collision_free_exits_1(tmp_path, capsys):
+    """With no iterations the plan is the conditional mean; a ball on its middle waypoint's end
+    effector (clear of start and goal) makes it collide: written, reported, exit code 1."""
+    robot = tgo.Robot.builtin("planar3")
+    demos = tgo.Demonstrations.load(tgo.data_path("planar_demos.npz")).align().resample(64)
+    mean = tgo.TrajectoryDistribution(robot, demos, bandwidth=0.1).condition().mean_q[0]
+    ee = robot.end_effector(mean)[0]
+    x, y = ee[32].tolist()
+    ball = tmp_path / "ball.yaml"
+    ball.write_text(f"spheres:\n  - {{name: ball, center: [{x}, {y}], radius: 0.05}}\n")
+    out = tmp_path / "run"
+    code, stdout, stderr = run(["plan", *PLANAR, "--obstacles", ball, "--iterations", 0, "--out", out, "--quiet"], capsys)
+    assert code == cli.EXIT_COLLISION, stderr
+    assert "NOT collision-free" in stdout
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["collision_free"] is False and m["min_clearance_m"] < 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(cli.OUTPUT_FILES)
+    # and with iterations the planner gets around the ball: exit code 0
+    code, stdout, stderr = run(["plan", *PLANAR, "--obstacles", ball, "--iterations", 100, "--out", out, "--quiet"], capsys)
+    assert code == cli.EXIT_OK, stdout + stderr
+
+
+def test_csv_demonstrations_plan_and_columns_by_name(tmp_path, capsys):
+    """CSV demos plan; joint columns named as the robot's joints may come in any order."""
+    a, b = CORPUS / "csv_ok_a.csv", CORPUS / "csv_ok_b.csv"
+    rows = [l.split(",") for l in b.read_text().splitlines()]
+    swapped = tmp_path / "b_swapped.csv"
+    swapped.write_text("\n".join(",".join([r[0], r[3], r[1], r[2]]) for r in rows) + "\n")
+    outs = []
+    for i, demos in enumerate(((a, b), (a, swapped))):
+        out = tmp_path / f"run{i}"
+        code, _, stderr = run(["plan", "--robot", "planar3", "--demos", *demos, "--iterations", 10, "--out", out, "--quiet"], capsys)
+        assert code == cli.EXIT_OK, stderr
+        with np.load(out / "trajectory.npz") as f:
+            outs.append(f["q"])
+        m = json.loads((out / "metrics.json").read_text())
+        assert m["duration_s"] == pytest.approx(2.0)  # the CSVs span 2 s
+    np.testing.assert_array_equal(outs[0], outs[1])
+
+
+def test_millimetre_point_cloud_is_warned_about(tmp_path, capsys):
+    pts = np.array([[900.0, 600.0, 0.0], [910.0, 600.0, 0.0], [900.0, 610.0, 0.0]])
+    cloud = tmp_path / "cloud.xyz"
+    np.savetxt(cloud, pts)
+    out = tmp_path / "run"
+    code, _, stderr = run(["plan", *PLANAR, "--point-cloud", cloud, "--iterations", 3, "--out", out, "--quiet"], capsys)
+    assert code in (cli.EXIT_OK, cli.EXIT_COLLISION)
+    assert "looks like millimetres" in stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert any("millimetres" in w for w in m["warnings"])
+    shutil.rmtree(out)
+    code, _, stderr = run(["plan", *PLANAR, "--point-cloud", cloud, "--units", "mm", "--iterations", 3, "--out", out, "--quiet"], capsys)
+    assert "millimetres" not in stderr
+    assert json.loads((out / "metrics.json").read_text())["obstacles"]["sphere"] >= 1
+
+
+def test_start_and_goal_overrides_are_the_plans_ends(tmp_path, capsys):
+    out = tmp_path / "run"
+    start, goal = [-0.6, 0.8, 0.6], [0.5, 0.4, 0.3]
+    code, _, stderr = run(["plan", *PLANAR, "--start", *start, "--goal", *goal, "--iterations", 5, "--out", out, "--quiet"], capsys)
+    assert code == cli.EXIT_OK, stderr
+    with np.load(out / "trajectory.npz") as f:
+        np.testing.assert_allclose(f["q"][0], start, atol=1e-12)
+        np.testing.assert_allclose(f["q"][-1], goal, atol=1e-12)
+
+
+def test_user_urdf_with_config_file(tmp_path, capsys):
+    """A URDF of the user's with collision shapes, a planar task space, a planner YAML."""
+    demos = [np.stack([np.linspace(-0.5, 0.5, 30) + 0.05 * k, np.linspace(0.3, 1.2, 30)], 1) for k in range(3)]
+    tgo.Demonstrations(demos).save(tmp_path / "demos.npz")
+    config = tmp_path / "planner.yaml"
+    config.write_text("method: chomp\niterations: 7\nweights: {smooth: 1.0, obs: 100.0, demo: 0.0, man: 0.0}\n")
+    out = tmp_path / "run"
+    code, _, stderr = run(["plan", "--robot", CORPUS / "two_link.urdf", "--task-axes", 0, 1, "--demos", tmp_path / "demos.npz",
+                           "--config", config, "--out", out, "--quiet"], capsys)
+    assert code == cli.EXIT_OK, stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["robot"]["end_effector"] == "tip" and m["robot"]["dof"] == 2
+    assert m["planner"]["method"] == "chomp" and m["iterations"] <= 7
+    assert m["planner"]["weights"]["obs"] == 100.0
+
+
+@pytest.mark.parametrize("kind", ["demos", "trajectory", "rrd", "scene", "urdf", "cloud", "csv"])
+def test_info_summarizes_every_file_kind(kind, tmp_path, capsys):
+    if kind in ("trajectory", "rrd"):
+        out = tmp_path / "run"
+        assert run(["plan", *PLANAR, "--iterations", 2, "--out", out, "--quiet"], capsys)[0] == cli.EXIT_OK
+    path, expect = {
+        "demos": (tgo.data_path("panda_demos.npz"), ["kind: demonstrations", "count: 8", "dof: 7", "context_dim: 3"]),
+        "trajectory": (tmp_path / "run" / "trajectory.npz", ["kind: tgo plan trajectory", "waypoints: 64", "dof: 3"]),
+        "rrd": (tmp_path / "run" / "plan.rrd", ["kind: rerun recording", "timelines:", "iteration"]),
+        "scene": (CORPUS / "obstacles_blocking_start.yaml", ["kind: obstacle primitives", "dim: 2", "sphere: 1", "blocker"]),
+        "urdf": (CORPUS / "two_link.urdf", ["kind: robot URDF", "dof: 2", "default_end_effector: tip"]),
+        "cloud": (tgo.data_path("panda_scenes/mid_can.ply"), ["kind: point cloud", "points:"]),
+        "csv": (CORPUS / "csv_ok_a.csv", ["kind: demonstration CSV", "samples: 15"]),
+    }[kind]
+    code, stdout, stderr = run(["info", path], capsys)
+    assert code == cli.EXIT_OK, stderr
+    for text in expect:
+        assert text in stdout, stdout
+    code, stdout, _ = run(["info", path, "--json"], capsys)
+    assert code == cli.EXIT_OK and json.loads(stdout)["file"] == str(path)
+
+
+def _console_script() -> Path:
+    exe = Path(sys.executable).parent / "tgo"
+    if not exe.exists():
+        pytest.skip("the tgo console script is not installed next to this interpreter")
+    return exe
+
+
+def test_console_script_exit_codes(tmp_path):
+    exe = _console_script()
+    r = subprocess.run([exe, "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "plan" in r.stdout and "info" in r.stdout
+    for name in ("demos_nan", "urdf_not_xml", "obstacles_bad_yaml", "flag_missing_robot"):
+        template, message = CASES[name]
+        out = tmp_path / name
+        r = subprocess.run([exe, *_argv(template, out)], capture_output=True, text=True)
+        assert r.returncode == 2, (name, r.stderr)
+        assert message in r.stderr and "Traceback" not in r.stderr, (name, r.stderr)
+        assert not out.exists()
+
+
+def test_no_pickle_and_no_eval_in_the_package():
+    """Files are read without pickle, and no config value is evaluated."""
+    root = Path(tgo.__file__).parent
+    for path in root.rglob("*.py"):
+        text = path.read_text()
+        for bad in ("allow_pickle=True", "import pickle", "pickle.load", "eval(", "exec(", "yaml.load(", "torch.load("):
+            assert bad not in text, f"{path.relative_to(root)} uses {bad}"

@@ -1,0 +1,571 @@
+"""The ``tgo`` command-line tool: plan with your own robot, demonstrations and obstacles.
+
+::
+
+    tgo plan --robot panda --demos tgo/data/panda_demos.npz --context 0.5 0.02 0.015 \\
+             --point-cloud scene.ply --obstacles table.yaml --out runs/plan1
+    tgo info runs/plan1/plan.rrd
+
+``tgo plan`` reads and checks every input first (:mod:`tgo.inputs`), then aligns the
+demonstrations (DTW), resamples them to ``--waypoints``, fits the distribution and conditions it
+on ``--context``, plans from the conditional mean (or from ``--start``/``--goal``) and writes
+``trajectory.npz``, ``trajectory.csv`` (time-stamped), ``metrics.json`` and ``plan.rrd`` into
+``--out``. Outputs appear only when a plan was made: they are written to a staging folder first
+and moved into ``--out`` at the end.
+
+Exit codes: 0 the plan is collision-free and within the joint limits; 1 a plan was made but it
+is not collision-free (or not within the limits), and the output says so; 2 bad input (one
+message, no traceback, no output files); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+EXIT_OK, EXIT_COLLISION, EXIT_INPUT = 0, 1, 2
+OUTPUT_FILES = ("trajectory.npz", "trajectory.csv", "metrics.json", "plan.rrd")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line and exit 2, as for every other bad input
+        self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _joint_value(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"expected JOINT=VALUE, got {text!r}")
+    return name, _finite(value)
+
+
+def _finite(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = _Parser(prog="tgo", description="Demonstration-guided trajectory optimization (Osa et al., RA-L 2017).")
+    parser.add_argument("--version", action="version", version=f"tgo {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("plan", help="plan a trajectory from demonstrations around obstacles",
+                       description="Plan a trajectory from demonstrations around obstacles. Exit codes: 0 collision-free, "
+                                   "1 planned but not collision-free, 2 bad input.")
+    g = p.add_argument_group("robot")
+    g.add_argument("--robot", required=True, help="built-in robot name (planar3, panda) or a URDF file")
+    g.add_argument("--ee-link", help="URDF: end-effector link (default: the last link of the longest chain)")
+    g.add_argument("--body-spheres", default="auto",
+                   help="collision spheres: 'auto' (from the URDF's <collision> shapes) or a YAML file")
+    g.add_argument("--fixed-joint", action="append", type=_joint_value, default=[], metavar="JOINT=VALUE",
+                   help="URDF: freeze a joint at a value (repeatable), e.g. gripper fingers")
+    g.add_argument("--task-axes", type=int, nargs="+", help="URDF: world axes of the task space (planar robot: 0 1)")
+    g = p.add_argument_group("demonstrations")
+    g.add_argument("--demos", required=True, nargs="+",
+                   help="one .npz (tgo.Demonstrations.save) or one CSV per demonstration (time + joint columns)")
+    g.add_argument("--context", type=_finite, nargs="+", help="the task context to condition on (as many values as the demos')")
+    g.add_argument("--align", choices=("dtw", "none"), default="dtw", help="time alignment of the demonstrations (default dtw)")
+    g.add_argument("--smooth", type=_finite, default=0.0, help="Gaussian smoothing of the aligned demos, in samples (default 0)")
+    g.add_argument("--bandwidth", type=_finite, default=0.1, help="kernel bandwidth h of the context weights (eq. 3)")
+    g.add_argument("--cov-floor", type=_finite, default=0.01, help="covariance floor, a standard deviation in m")
+    g = p.add_argument_group("obstacles")
+    g.add_argument("--point-cloud", action="append", default=[], metavar="FILE",
+                   help="obstacle point cloud (.ply, .pcd, .xyz, .txt, .csv), repeatable")
+    g.add_argument("--obstacles", action="append", default=[], metavar="FILE",
+                   help="YAML file of obstacle primitives (spheres, boxes, cylinders), repeatable")
+    g.add_argument("--voxel", type=_finite, default=0.02, help="voxel size (m) of the point-cloud spheres (default 0.02)")
+    g.add_argument("--units", choices=("m", "cm", "mm"), default="m", help="unit of the point clouds (default m)")
+    g = p.add_argument_group("planner")
+    g.add_argument("--method", choices=("tgo", "chomp"), default=None, help="tgo (default) or the CHOMP baseline")
+    g.add_argument("--config", metavar="FILE", help="YAML file of planner settings (tgo.PlannerConfig fields)")
+    g.add_argument("--weights", type=_finite, nargs=4, metavar=("SMOOTH", "OBS", "DEMO", "MAN"), help="cost weights")
+    g.add_argument("--iterations", type=int, help="iteration budget (default 200)")
+    g.add_argument("--waypoints", type=int, default=64, help="trajectory waypoints N (default 64)")
+    g.add_argument("--start", type=_finite, nargs="+", help="start configuration (default: the conditional mean's)")
+    g.add_argument("--goal", type=_finite, nargs="+", help="goal configuration (default: the conditional mean's)")
+    g.add_argument("--duration", type=_finite, default=None,
+                   help="duration (s) for the CSV time stamps (default: the demonstrations' mean duration, else 1)")
+    g = p.add_argument_group("output")
+    g.add_argument("--out", required=True, help="output folder (created; existing files of the same names are replaced)")
+    g.add_argument("--quiet", action="store_true", help="no progress bar or stage messages")
+    g.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
+    p.set_defaults(func=cmd_plan)
+
+    q = sub.add_parser("info", help="summarize a demonstrations, scene, trajectory, URDF or .rrd file")
+    q.add_argument("file", help="a .npz, .csv, .yaml, point cloud, .urdf or .rrd file")
+    q.add_argument("--json", action="store_true", help="print the summary as JSON")
+    q.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
+    q.set_defaults(func=cmd_info)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``tgo`` console script; returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version and argparse errors
+        return int(exc.code or 0)
+    from .inputs import InputError
+
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"tgo {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print(f"tgo {args.command}: interrupted; no output written", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug, not bad input: say so, without a traceback unless asked
+        if getattr(args, "debug", False):
+            raise
+        print(f"tgo {args.command}: internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback "
+              "and please report it)", file=sys.stderr)
+        return 3
+
+
+# ====================================================================== plan
+_FIELD_TYPES = {"weights": "weights"}
+
+
+def planner_config(args) -> "PlannerConfig":
+    """PlannerConfig from ``--config`` (YAML, every key checked against the dataclass fields and
+    their types; nothing is evaluated) and the command-line flags, which take precedence."""
+    from .inputs import InputError, _yaml
+    from .planner import PlannerConfig, Weights
+
+    values: dict = {}
+    if args.config:
+        data = _yaml(Path(args.config), "planner config")
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise InputError(f"planner config: {args.config}: expected a mapping of PlannerConfig fields, got {type(data).__name__}")
+        fields = {f.name: f for f in dataclasses.fields(PlannerConfig)}
+        defaults = PlannerConfig()
+        for key, value in data.items():
+            if key not in fields:
+                raise InputError(f"planner config: {args.config}: unknown setting '{key}', expected one of {sorted(fields)}")
+            default = getattr(defaults, key)
+            if key == "weights":
+                if isinstance(value, dict):
+                    unknown = sorted(set(value) - {"smooth", "obs", "demo", "man"})
+                    if unknown:
+                        raise InputError(f"planner config: {args.config}: weights: unknown term(s) {unknown}, "
+                                         "expected smooth, obs, demo, man")
+                    items = list(value.values())
+                elif isinstance(value, list):
+                    items = value
+                else:
+                    raise InputError(f"planner config: {args.config}: weights: expected a mapping or a list of 4 numbers")
+                if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in items):
+                    raise InputError(f"planner config: {args.config}: weights: expected numbers, got {value!r}")
+            elif isinstance(default, bool):
+                if not isinstance(value, bool):
+                    raise InputError(f"planner config: {args.config}: {key}: expected true or false, got {value!r}")
+            elif isinstance(default, int):
+                if not isinstance(value, int) or isinstance(value, bool):
+                    raise InputError(f"planner config: {args.config}: {key}: expected an integer, got {value!r}")
+            elif isinstance(default, float):
+                if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+                    raise InputError(f"planner config: {args.config}: {key}: expected a finite number, got {value!r}")
+            else:  # enums and strings
+                if not isinstance(value, str):
+                    raise InputError(f"planner config: {args.config}: {key}: expected a string, got {value!r}")
+            values[key] = value
+    if args.method is not None:
+        values["method"] = args.method
+    if args.iterations is not None:
+        values["iterations"] = args.iterations
+    if args.weights is not None:
+        values["weights"] = Weights.from_sequence(args.weights)
+    try:
+        return PlannerConfig(**values)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def _log(args, message: str) -> None:
+    if not args.quiet:
+        print(f"tgo: {message}", file=sys.stderr)
+
+
+def _endpoints(init, robot, start, goal):
+    """Replace the start and goal of ``init`` (1, N, D), blending the offsets linearly in time."""
+    import torch
+
+    from .inputs import InputError
+
+    N = init.shape[1]
+    s = torch.linspace(0, 1, N, dtype=init.dtype)[None, :, None]
+    out = init.clone()
+    for name, value, w in (("start", start, 1 - s), ("goal", goal, s)):
+        if value is None:
+            continue
+        if len(value) != robot.dof:
+            raise InputError(f"{name}: expected {robot.dof} joint values for robot '{robot.name}' {robot.joint_names}, got {len(value)}")
+        q = torch.as_tensor(value, dtype=init.dtype)
+        end = 0 if name == "start" else -1
+        out = out + w * (q - init[0, end])
+    return out
+
+
+def cmd_plan(args) -> int:
+    import torch
+
+    from . import inputs
+    from .distribution import TrajectoryDistribution
+    from .inputs import InputError
+    from .planner import Planner
+
+    t0 = time.perf_counter()
+    warnings: list[str] = []
+    if args.waypoints < 3:
+        raise InputError(f"--waypoints: expected at least 3, got {args.waypoints}")
+    if args.iterations is not None and args.iterations < 0:
+        raise InputError(f"--iterations: expected >= 0, got {args.iterations}")
+    if args.smooth < 0:
+        raise InputError(f"--smooth: expected >= 0 samples, got {args.smooth}")
+    if args.duration is not None and args.duration <= 0:
+        raise InputError(f"--duration: expected a positive number of seconds, got {args.duration}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out: {out} exists and is not a folder")
+
+    # ---------------------------------------------------------------- inputs (all checked before any output)
+    robot = inputs.load_robot(args.robot, args.ee_link, args.body_spheres, dict(args.fixed_joint) or None, args.task_axes)
+    _log(args, f"robot '{robot.name}': {robot.dof} joints, {robot.num_body_points} body spheres, end effector "
+               f"'{robot.end_effector_link}'")
+    demos = inputs.load_demonstrations(args.demos, robot)
+    context, w = inputs.parse_context(args.context, demos)
+    warnings += w
+    cfg = planner_config(args)
+    obstacles = inputs.load_obstacles(robot, args.point_cloud, args.obstacles, args.voxel, args.units)
+    warnings += obstacles.warnings
+    for message in warnings:
+        print(f"tgo plan: warning: {message}", file=sys.stderr)
+    _log(args, f"{demos.num_demos} demonstrations ({min(demos.lengths)}-{max(demos.lengths)} samples), obstacles "
+               f"{obstacles.count or 'none'}")
+    for q, name in zip(demos.trajectories, demos.names):
+        lo, hi = robot.lower.numpy(), robot.upper.numpy()
+        if ((q < lo - 1e-6) | (q > hi + 1e-6)).any():
+            j = int(np.flatnonzero(((q < lo - 1e-6) | (q > hi + 1e-6)).any(0))[0])
+            message = (f"demonstration '{name}' leaves the limits of joint '{robot.joint_names[j]}' "
+                       f"[{lo[j]:.4g}, {hi[j]:.4g}]; the plan is kept within them")
+            print(f"tgo plan: warning: {message}", file=sys.stderr)
+            warnings.append(message)
+
+    # ---------------------------------------------------------------- the guide distribution
+    _log(args, "aligning the demonstrations (DTW)" if args.align == "dtw" else "resampling the demonstrations")
+    aligned = demos.align() if args.align == "dtw" else demos
+    if args.smooth > 0:
+        aligned = aligned.smooth(args.smooth)
+    aligned = aligned.resample(args.waypoints)
+    try:
+        dist = TrajectoryDistribution(robot, aligned, bandwidth=args.bandwidth, cov_floor=args.cov_floor)
+        cond = dist.condition(None if context is None else context[None])
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    init = _endpoints(cond.mean_q, robot, args.start, args.goal)
+    for name, q in (("start", init[0, 0]), ("goal", init[0, -1])):
+        src = "given" if getattr(args, name) is not None else "of the conditional mean"
+        inputs.check_joint_limits(robot, q, f"{name} configuration ({src})")
+        hits = inputs.collisions(robot, obstacles, q)
+        if hits:
+            raise InputError(f"{name} configuration ({src}) is in collision: " + "; ".join(hits))
+
+    # ---------------------------------------------------------------- plan
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.iterations, desc=f"tgo plan ({cfg.method.value})", unit="it", file=sys.stderr, leave=False)
+
+    def progress(it, cost, active):
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(cost=f"{float(cost[0]):.4g}")
+
+    t_plan = time.perf_counter()
+    try:
+        result = Planner(robot, cfg).plan(init, obstacles.scene, cond, callback=progress)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    finally:
+        if bar is not None:
+            bar.close()
+    plan_s = time.perf_counter() - t_plan
+
+    # ---------------------------------------------------------------- outputs (staged, then moved)
+    duration = args.duration
+    if duration is None:
+        stamps = demos.metadata.get("durations_s")
+        duration = float(np.mean(stamps)) if isinstance(stamps, list) and stamps else 1.0
+    metrics = _metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings, plan_s, time.perf_counter() - t0, duration)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        _write_outputs(stage, robot, demos, aligned, cond, obstacles, result, metrics, duration)
+        out.mkdir(exist_ok=True)
+        for name in OUTPUT_FILES:
+            (stage / name).replace(out / name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+    ok = bool(result.collision_free[0]) and bool(result.within_limits[0])
+    status = "collision-free" if ok else ("NOT collision-free" if not bool(result.collision_free[0]) else "outside the joint limits")
+    clearance = metrics["min_clearance_m"]
+    gap = "no obstacles" if clearance is None else f"min clearance {clearance * 1000:.1f} mm"
+    print(f"tgo plan: {status}: {gap}, {int(result.iterations[0])} iterations, "
+          f"{plan_s:.2f} s; wrote {', '.join(OUTPUT_FILES)} to {out}")
+    if bool(result.backed_off[0]):
+        print("tgo plan: warning: the optimization met a NaN/inf cost and backed off its step; the trajectory is the "
+              "best finite one reached", file=sys.stderr)
+    return EXIT_OK if ok else EXIT_COLLISION
+
+
+def _metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings, plan_s, total_s, duration) -> dict:
+    from .metrics import smoothness
+
+    traj = result.trajectory
+    ee, _ = robot.end_effector(traj[0])
+    dev = (ee - cond.mean_ee[0]).norm(dim=-1)
+    return {
+        "collision_free": bool(result.collision_free[0]),
+        "within_limits": bool(result.within_limits[0]),
+        "min_clearance_m": None if not any(v for v in obstacles.count.values()) else float(result.min_clearance[0]),
+        "backed_off": bool(result.backed_off[0]),
+        "converged": bool(result.converged[0]),
+        "iterations": int(result.iterations[0]),
+        "cost_initial": float(result.cost[0, 0]),
+        "cost_final": float(result.cost[0, -1]),
+        "costs_final": {k: float(v[0, -1]) for k, v in result.costs.items()},
+        "smoothness": float(smoothness(traj)[0]),
+        "ee_deviation_from_mean_m": {"max": float(dev.max()), "mean": float(dev.mean())},
+        "plan_time_s": plan_s,
+        "total_time_s": total_s,
+        "duration_s": duration,
+        "robot": {"name": robot.name, "dof": robot.dof, "joint_names": robot.joint_names,
+                  "end_effector": robot.end_effector_link, "body_spheres": robot.num_body_points},
+        "demonstrations": {"count": demos.num_demos, "lengths": list(demos.lengths), "names": list(demos.names),
+                           "context_dim": demos.context_dim, "align": args.align},
+        "context": None if context is None else context.tolist(),
+        "obstacles": obstacles.count,
+        "planner": {"method": cfg.method.value, "waypoints": int(traj.shape[1]), "iterations_budget": cfg.iterations,
+                    "weights": dataclasses.asdict(cfg.weights), "gradient": cfg.gradient.value},
+        "warnings": warnings,
+    }
+
+
+def _write_outputs(folder: Path, robot, demos, aligned, cond, obstacles, result, metrics, duration) -> None:
+    from .recording import COLORS, Recording
+
+    q = result.trajectory[0].numpy()
+    N = q.shape[0]
+    t = np.linspace(0.0, duration, N)
+    ee = robot.end_effector(result.trajectory[0])[0].numpy()
+    np.savez(folder / "trajectory.npz", time=t, q=q, ee=ee, joint_names=np.array(robot.joint_names),
+             mean_q=cond.mean_q[0].numpy(), initial=result.initial[0].numpy(),
+             collision_free=np.array(bool(result.collision_free[0])))
+    header = "time," + ",".join(robot.joint_names)
+    np.savetxt(folder / "trajectory.csv", np.hstack([t[:, None], q]), delimiter=",", header=header, comments="", fmt="%.10g")
+    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    with Recording(folder / "plan.rrd", application_id="tgo_plan", recording_name=f"tgo plan ({robot.name})") as rec:
+        demo_ee = robot.end_effector(aligned.as_tensor())[0]
+        rec.log_demonstrations(demo_ee)
+        rec.log_distribution(cond.mean_ee[0], cond.cov_ee[0], n_sigma=2.0)
+        for i, pts in enumerate(obstacles.clouds):
+            rec.log_points(pts, f"world/pointcloud/{i}", color=COLORS["points"], radii=0.002)
+        rec.log_scene(obstacles.scene)
+        rec.log_path("initial", robot.end_effector(result.initial[0])[0])
+        name = metrics["planner"]["method"]
+        rec.log_path(name, ee)
+        rec.log_costs(name, {"total": result.cost[0].numpy(), **{k: v[0].numpy() for k, v in result.costs.items()}})
+        rec.log_arm(name, robot.skeleton(result.trajectory[0]))
+
+
+# ====================================================================== info
+def cmd_info(args) -> int:
+    from .inputs import InputError
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    suffix = path.suffix.lower()
+    from .pointcloud import POINT_CLOUD_SUFFIXES
+
+    if suffix == ".npz":
+        summary = _info_npz(path)
+    elif suffix == ".rrd":
+        summary = _info_rrd(path)
+    elif suffix in (".yaml", ".yml"):
+        summary = _info_yaml(path)
+    elif suffix == ".urdf":
+        summary = _info_urdf(path)
+    elif suffix == ".csv" and _looks_like_demo_csv(path):
+        summary = _info_csv(path)
+    elif suffix in POINT_CLOUD_SUFFIXES:
+        summary = _info_cloud(path)
+    else:
+        raise InputError(f"{path}: unsupported file type '{suffix}', expected .npz, .csv, .yaml, .urdf, .rrd or a point cloud")
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        _print_summary(summary)
+    return EXIT_OK
+
+
+def _print_summary(summary: dict, indent: str = "") -> None:
+    for k, v in summary.items():
+        if isinstance(v, dict):
+            print(f"{indent}{k}:")
+            _print_summary(v, indent + "  ")
+        elif isinstance(v, list) and len(v) > 12:
+            print(f"{indent}{k}: {v[:12]} ... ({len(v)} in all)")
+        else:
+            print(f"{indent}{k}: {v}")
+
+
+def _read_npz_safely(path: Path) -> dict:
+    from .demos import read_npz
+    from .inputs import InputError
+
+    try:
+        return read_npz(path, "npz")
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def _info_npz(path: Path) -> dict:
+    from .demos import Demonstrations
+    from .inputs import InputError
+
+    data = _read_npz_safely(path)
+    if "meta" in data and any(k.startswith("traj_") for k in data):
+        try:
+            d = Demonstrations.load(path)
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        return {"file": str(path), "kind": "demonstrations", "count": d.num_demos, "dof": d.dof,
+                "lengths": list(d.lengths), "names": list(d.names), "context_dim": d.context_dim,
+                "context_range": None if d.contexts is None else [[float(a), float(b)] for a, b in zip(d.contexts.min(0), d.contexts.max(0))],
+                "metadata_keys": sorted(d.metadata)}
+    if {"time", "q"} <= set(data):
+        q, t = data["q"], data["time"]
+        out = {"file": str(path), "kind": "tgo plan trajectory", "waypoints": int(q.shape[0]), "dof": int(q.shape[1]),
+               "duration_s": float(t[-1] - t[0])}
+        if "joint_names" in data:
+            out["joint_names"] = [str(n) for n in data["joint_names"]]
+        if "collision_free" in data:
+            out["collision_free"] = bool(data["collision_free"])
+        return out
+    return {"file": str(path), "kind": "npz arrays", "arrays": {k: f"{v.dtype} {list(v.shape)}" for k, v in data.items()}}
+
+
+def _info_rrd(path: Path) -> dict:
+    from .inputs import InputError
+    from .recording import read_recording
+
+    try:
+        info = read_recording(path)
+    except Exception as exc:  # rerun raises its own error types for damaged files
+        raise InputError(f"{path}: not a readable Rerun recording ({type(exc).__name__}: {exc})") from None
+    return {"file": str(path), "kind": "rerun recording", **info}
+
+
+def _info_yaml(path: Path) -> dict:
+    import torch
+
+    from .inputs import InputError, _load_primitives, _yaml
+
+    data = _yaml(path, "yaml")
+    if isinstance(data, dict) and any(k in data for k in ("spheres", "boxes", "cylinders", "cuboid", "cylinder")):
+        P = 3
+        for key in ("spheres", "boxes"):
+            items = data.get(key)
+            if isinstance(items, list) and items and isinstance(items[0], dict) and isinstance(items[0].get("center"), list):
+                P = len(items[0]["center"])
+                break
+        parts, labels, scale = _load_primitives(path, P, None)
+        from .scene import Scene
+
+        scene = Scene.merge(parts)
+        centres = torch.cat([p["centers"][0] for p in scene.primitives.values() if p["centers"].numel()], 0)
+        return {"file": str(path), "kind": "obstacle primitives", "dim": P, "count": {k: len(v) for k, v in labels.items()},
+                "names": [n for v in labels.values() for n in v],
+                "centre_bounds_m": [centres.min(0).values.tolist(), centres.max(0).values.tolist()]}
+    if isinstance(data, dict):
+        return {"file": str(path), "kind": "yaml", "keys": sorted(map(str, data))}
+    raise InputError(f"{path}: expected a YAML mapping, got {type(data).__name__}")
+
+
+def _info_urdf(path: Path) -> dict:
+    from .inputs import load_robot
+
+    robot = load_robot(path)
+    return {"file": str(path), "kind": "robot URDF", "name": robot.name, "dof": robot.dof, "joints": robot.joint_names,
+            "lower": robot.lower.tolist(), "upper": robot.upper.tolist(), "links": robot.link_names,
+            "default_end_effector": robot.end_effector_link, "body_spheres": robot.num_body_points}
+
+
+def _looks_like_demo_csv(path: Path) -> bool:
+    try:
+        first = path.read_text().splitlines()[0].lower()
+    except (OSError, UnicodeDecodeError, IndexError):
+        return False
+    return any(c.strip() in ("time", "t") for c in first.split(","))
+
+
+def _info_csv(path: Path) -> dict:
+    from .inputs import InputError
+
+    lines = [l for l in path.read_text().splitlines() if l.strip() and not l.lstrip().startswith("#")]
+    header = [h.strip() for h in lines[0].split(",")]
+    try:
+        values = np.array([[float(c) for c in l.split(",")] for l in lines[1:]])
+    except ValueError as exc:
+        raise InputError(f"{path}: not a numeric CSV after the header ({exc})") from None
+    if values.ndim != 2 or values.shape[1] != len(header):
+        raise InputError(f"{path}: rows do not match the header's {len(header)} columns")
+    t = values[:, [h.lower() for h in header].index("time" if "time" in [h.lower() for h in header] else "t")]
+    return {"file": str(path), "kind": "demonstration CSV", "columns": header, "samples": int(len(values)),
+            "time_span_s": [float(t[0]), float(t[-1])]}
+
+
+def _info_cloud(path: Path) -> dict:
+    from .inputs import MM_SUSPICION_M, InputError
+    from .pointcloud import load_point_cloud, voxel_spheres
+
+    try:
+        pts = load_point_cloud(path)
+    except Exception as exc:
+        raise InputError(f"point cloud: {path}: cannot read it ({type(exc).__name__}: {exc})") from None
+    if len(pts) == 0:
+        raise InputError(f"point cloud: {path}: the file holds no (finite) points")
+    far = float(np.abs(pts).max())
+    out = {"file": str(path), "kind": "point cloud", "points": int(len(pts)), "bounds": [pts.min(0).tolist(), pts.max(0).tolist()],
+           "voxel_spheres_at_2cm": int(len(voxel_spheres(pts, 0.02)[1])) if far <= MM_SUSPICION_M else None}
+    if far > MM_SUSPICION_M:
+        out["warning"] = f"reaches {far:.4g} from the origin: it looks like millimetres (use tgo plan --units mm)"
+    return out
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,635 @@
+"""Reading and checking users' own inputs: robots, demonstrations, contexts and obstacles.
+
+Everything that enters tgo from a file goes through here (the ``tgo`` command-line tool uses
+nothing else). Every problem is raised as :class:`InputError`, a ``ValueError`` with one message
+that names the file, the item and what was expected; nothing is unpickled and no value is
+evaluated. Warnings that do not stop a plan (a point cloud that looks like millimetres, a
+context outside the demonstrated range) are returned as strings for the caller to show.
+
+Example::
+
+    import tgo
+    from tgo import inputs
+    robot = inputs.load_robot("panda")
+    demos = inputs.load_demonstrations([tgo.data_path("panda_demos.npz")], robot)
+    obstacles = inputs.load_obstacles(robot, point_clouds=["cloud.ply"], primitives=["table.yaml"])
+    for hit in inputs.collisions(robot, obstacles, q_start):        # (D,) joint values
+        print(hit)        # "body sphere 3 on link 'panda_link4' and box 'table' (penetration 0.012 m)"
+
+Demonstration CSV files (one per demonstration) have a header row. One column is the time
+(``time`` or ``t``, strictly increasing; the samples are resampled to a uniform grid of the same
+count); columns named ``context``, ``context_*`` or ``ctx_*`` hold the demonstration's context
+(constant over the rows); the remaining columns are the joints, either named exactly as the
+robot's joints (any order) or, with other names, exactly ``dof`` of them in the robot's order.
+
+Obstacle primitive files are YAML, in metres unless ``units`` says otherwise::
+
+    units: m                 # m | cm | mm
+    spheres:   [{name: ball, center: [0.5, 0.0, 0.3], radius: 0.05}]
+    boxes:     [{name: table, center: [0.5, 0, -0.02], size: [1.0, 1.0, 0.04], rpy: [0, 0, 0]}]
+    cylinders: [{name: can, center: [0.5, 0.2, 0.1], radius: 0.04, length: 0.2, axis: [0, 0, 1]}]
+
+(``size`` is the full side lengths; ``half_size`` may be given instead; a box rotation is ``rpy``
+(radians, URDF convention) or ``quaternion_wxyz``). The cuRobo/MotionBenchMaker world form
+``{cuboid: {name: {dims, pose}}, cylinder: {name: {radius, height, pose}}}`` is read too. For a
+planar robot, centres and sizes have 2 coordinates.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+import yaml
+from torch import Tensor
+
+from .benchmarks import obstacle_scene, quaternion_matrix
+from .demos import Demonstrations
+from .robot import BUILTIN_ROBOTS, BodySpheres, Robot, rpy_matrix
+from .scene import Scene
+
+__all__ = [
+    "InputError",
+    "ObstacleSet",
+    "load_robot",
+    "load_demonstrations",
+    "duplicate_demonstrations",
+    "parse_context",
+    "load_obstacles",
+    "collisions",
+    "check_joint_limits",
+    "UNITS",
+]
+
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+# A point cloud (or primitive) farther than this from the robot's base, in metres, is taken as a
+# sign of millimetres: no manipulator reaches 20 m.
+MM_SUSPICION_M = 20.0
+TIME_COLUMNS = ("time", "t")
+_CONTEXT_COLUMN = re.compile(r"^(context|context_.*|ctx_.*)$", re.IGNORECASE)
+
+
+class InputError(ValueError):
+    """A user input that cannot be used; ``str(err)`` is the one message to show."""
+
+
+def _fail(message: str) -> None:
+    raise InputError(message)
+
+
+def _read_text(path: Path, what: str) -> str:
+    if not path.exists():
+        _fail(f"{what}: file not found: {path}")
+    if not path.is_file():
+        _fail(f"{what}: not a file: {path}")
+    try:
+        return path.read_text()
+    except UnicodeDecodeError:
+        _fail(f"{what}: {path}: not a text file (cannot decode it as UTF-8)")
+    except OSError as exc:
+        _fail(f"{what}: {path}: cannot read it ({exc.strerror})")
+
+
+def _yaml(path: Path, what: str) -> Any:
+    text = _read_text(path, what)
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1})" if mark is not None else ""
+        _fail(f"{what}: {path}: not valid YAML{where}: {getattr(exc, 'problem', None) or exc}")
+    return data
+
+
+# ====================================================================== robots
+def _leaf_link(urdf: str) -> str | None:
+    """The child link of the last joint on the longest chain of the URDF (a default end effector)."""
+    root = ET.fromstring(urdf)
+    children: dict[str, list[str]] = {}
+    parents = set()
+    for j in root.findall("joint"):
+        p, c = j.find("parent"), j.find("child")
+        if p is None or c is None:
+            continue
+        children.setdefault(p.get("link"), []).append(c.get("link"))
+        parents.add(c.get("link"))
+    roots = [l.get("name") for l in root.findall("link") if l.get("name") not in parents]
+    if len(roots) != 1:
+        return None
+
+    def deepest(link: str) -> tuple[int, str]:
+        best = (0, link)
+        for c in children.get(link, []):
+            d, leaf = deepest(c)
+            best = max(best, (d + 1, leaf))
+        return best
+
+    return deepest(roots[0])[1]
+
+
+def load_robot(
+    spec: str | Path,
+    end_effector: str | None = None,
+    body_spheres: str | Path | None = "auto",
+    fixed_joints: dict[str, float] | None = None,
+    task_axes: Sequence[int] | None = None,
+) -> Robot:
+    """A built-in robot name (``planar3``, ``panda``) or a URDF file.
+
+    For a URDF, ``end_effector`` is a link name (default: the last link of the longest chain),
+    ``body_spheres`` ``"auto"`` (spheres covering the ``<collision>`` shapes) or a YAML file (see
+    :meth:`tgo.BodySpheres.load`), ``fixed_joints`` ``{joint: value}`` freezes joints (e.g. a
+    gripper's fingers) and ``task_axes`` picks the world axes of a planar robot (default x y z)."""
+    text = str(spec)
+    if text in BUILTIN_ROBOTS:
+        if any(v is not None for v in (end_effector, task_axes)) or fixed_joints:
+            _fail(f"robot: options --ee-link, --task-axes and --fixed-joint apply to URDF files, not to the built-in '{text}'")
+        try:
+            if text == "panda" and body_spheres not in (None, "auto"):
+                return Robot.builtin("panda", body_points=_existing(body_spheres, "body spheres"))
+            return Robot.builtin(text)
+        except ValueError as exc:
+            _fail(str(exc))
+    path = Path(text)
+    if path.suffix.lower() != ".urdf" and not path.exists():
+        _fail(f"robot: '{text}' is neither a built-in robot {list(BUILTIN_ROBOTS)} nor a URDF file")
+    urdf = _read_text(path, "robot URDF")
+    try:
+        root = ET.fromstring(urdf)
+    except ET.ParseError as exc:
+        _fail(f"robot URDF: {path}: not valid XML: {exc}")
+    if root.tag != "robot":
+        _fail(f"robot URDF: {path}: expected a <robot> root element, got <{root.tag}>")
+    links = [l.get("name") for l in root.findall("link")]
+    if not links:
+        _fail(f"robot URDF: {path}: the file has no <link> elements")
+    joint_names = [j.get("name") for j in root.findall("joint")]
+    for j in root.findall("joint"):
+        for tag in ("parent", "child"):
+            e = j.find(tag)
+            if e is None or e.get("link") not in links:
+                _fail(f"robot URDF: {path}: joint '{j.get('name')}' names a missing {tag} link "
+                      f"'{None if e is None else e.get('link')}'")
+    for name in fixed_joints or {}:
+        if name not in joint_names:
+            _fail(f"robot URDF: {path}: --fixed-joint names an unknown joint '{name}', the URDF has {joint_names}")
+    if end_effector is None:
+        end_effector = _leaf_link(urdf)
+        if end_effector is None:
+            _fail(f"robot URDF: {path}: cannot find a single root link; pass --ee-link")
+    elif end_effector not in links:
+        _fail(f"robot URDF: {path}: end-effector link '{end_effector}' is not in the URDF (links: {links})")
+    bodies = "auto" if body_spheres is None else body_spheres
+    if bodies != "auto":
+        bodies = _existing(bodies, "body spheres")
+    elif not root.findall("link/collision"):
+        bodies = None  # no collision shapes: the end effector alone is checked
+    try:
+        return Robot.from_urdf(path, end_effector, bodies, task_axes=task_axes or (0, 1, 2),
+                               fixed_joints=fixed_joints or None)
+    except (ValueError, KeyError, IndexError, AttributeError, TypeError) as exc:
+        _fail(f"robot URDF: {path}: {exc}")
+
+
+def _existing(path, what: str) -> Path:
+    p = Path(path)
+    if not p.is_file():
+        _fail(f"{what}: file not found: {p}")
+    return p
+
+
+def check_joint_limits(robot: Robot, q: Tensor, what: str, tol: float = 1e-9) -> None:
+    """InputError naming every joint of ``q`` (D,) outside the robot's limits."""
+    lo, hi = robot.limits(q)
+    bad = [(robot.joint_names[j], float(q[j]), float(lo[j]), float(hi[j]))
+           for j in range(robot.dof) if not (lo[j] - tol <= q[j] <= hi[j] + tol)]
+    if bad:
+        detail = "; ".join(f"joint '{n}' = {v:.6g} outside [{a:.6g}, {b:.6g}]" for n, v, a, b in bad)
+        _fail(f"{what}: outside the joint limits of robot '{robot.name}': {detail}")
+
+
+# ====================================================================== demonstrations
+def duplicate_demonstrations(demos: Demonstrations, tol: float = 1e-12) -> list[tuple[int, int]]:
+    """Pairs (i, j), i < j, of demonstrations with identical samples (within ``tol``)."""
+    out = []
+    trajs = demos.trajectories
+    for i in range(len(trajs)):
+        for j in range(i + 1, len(trajs)):
+            if trajs[i].shape == trajs[j].shape and np.max(np.abs(trajs[i] - trajs[j]), initial=0.0) <= tol:
+                out.append((i, j))
+    return out
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _float_cell(cell: str, path: Path, row: int, column: str) -> float:
+    try:
+        v = float(cell)
+    except ValueError:
+        _fail(f"demonstration CSV: {path}: row {row}, column '{column}': expected a number, got {cell!r}")
+    if not math.isfinite(v):
+        _fail(f"demonstration CSV: {path}: row {row}, column '{column}': expected a finite number, got {cell!r}")
+    return v
+
+
+def _read_demo_csv(path: Path, robot: Robot) -> tuple[np.ndarray, np.ndarray | None, float]:
+    """(samples (T, D) on a uniform time grid, context (S,) or None, duration) of one CSV demonstration."""
+    text = _read_text(path, "demonstration CSV")
+    rows = [r for r in csv.reader(text.splitlines()) if r and not r[0].lstrip().startswith("#")]
+    if not rows:
+        _fail(f"demonstration CSV: {path}: the file is empty")
+    header = [h.strip() for h in rows[0]]
+    if all(_is_number(h) for h in header):
+        _fail(f"demonstration CSV: {path}: expected a header row (time, joint names...), got numbers {header[:4]}")
+    if len(set(header)) != len(header):
+        _fail(f"demonstration CSV: {path}: repeated column names in the header {header}")
+    body = rows[1:]
+    if len(body) < 2:
+        _fail(f"demonstration CSV: {path}: expected at least 2 samples, got {len(body)}")
+    for r, row in enumerate(body, start=2):
+        if len(row) != len(header):
+            _fail(f"demonstration CSV: {path}: row {r} has {len(row)} values, the header has {len(header)}")
+    values = np.array([[_float_cell(c, path, r, header[k]) for k, c in enumerate(row)]
+                       for r, row in enumerate(body, start=2)])
+    lower = [h.lower() for h in header]
+    tcols = [k for k, h in enumerate(lower) if h in TIME_COLUMNS]
+    if len(tcols) != 1:
+        _fail(f"demonstration CSV: {path}: expected one time column named 'time' or 't', got columns {header}")
+    ccols = [k for k, h in enumerate(header) if _CONTEXT_COLUMN.match(h)]
+    jcols = [k for k in range(len(header)) if k not in tcols and k not in ccols]
+    names = [header[k] for k in jcols]
+    if set(names) == set(robot.joint_names) and len(names) == robot.dof:
+        jcols = [jcols[names.index(n)] for n in robot.joint_names]
+    elif len(jcols) != robot.dof:
+        _fail(f"demonstration CSV: {path}: expected {robot.dof} joint columns for robot '{robot.name}' "
+              f"({robot.joint_names}), got {len(jcols)}: {names}")
+    elif set(names) & set(robot.joint_names):
+        missing = sorted(set(robot.joint_names) - set(names))
+        _fail(f"demonstration CSV: {path}: joint columns {names} name some of the robot's joints but not all "
+              f"(missing {missing})")
+    t = values[:, tcols[0]]
+    dt = np.diff(t)
+    if (dt <= 0).any():
+        r = int(np.flatnonzero(dt <= 0)[0]) + 3
+        _fail(f"demonstration CSV: {path}: the time column must increase strictly, it does not at row {r} "
+              f"({t[r - 3]:.6g} -> {t[r - 2]:.6g})")
+    q = values[:, jcols]
+    grid = np.linspace(t[0], t[-1], len(t))
+    q = np.stack([np.interp(grid, t, q[:, j]) for j in range(q.shape[1])], 1)
+    context = None
+    if ccols:
+        c = values[:, ccols]
+        if np.ptp(c, axis=0).max() > 1e-12 * max(1.0, np.abs(c).max()):
+            _fail(f"demonstration CSV: {path}: context columns {[header[k] for k in ccols]} must be constant over the rows")
+        context = c[0]
+    return q, context, float(t[-1] - t[0])
+
+
+def load_demonstrations(paths: Sequence[str | Path], robot: Robot) -> Demonstrations:
+    """One ``.npz`` written by :meth:`tgo.Demonstrations.save`, or one CSV file per demonstration
+    (at least two; see the module docstring). Checks the joint count against ``robot``,
+    finite values, at least 2 demonstrations, no duplicates, and contexts on all or none."""
+    paths = [Path(p) for p in paths]
+    if not paths:
+        _fail("demonstrations: no file given")
+    npz = [p for p in paths if p.suffix.lower() == ".npz"]
+    if npz:
+        if len(paths) != 1:
+            _fail(f"demonstrations: give one .npz file or several CSV files, got {[str(p) for p in paths]}")
+        _existing(paths[0], "demonstrations")
+        try:
+            demos = Demonstrations.load(paths[0])
+        except ValueError as exc:
+            _fail(str(exc))
+        if demos.dof != robot.dof:
+            _fail(f"demonstrations: {paths[0]}: expected {robot.dof} joints for robot '{robot.name}', the file has {demos.dof}")
+    else:
+        other = [p for p in paths if p.suffix.lower() != ".csv"]
+        if other:
+            _fail(f"demonstrations: unsupported file type '{other[0].suffix}' ({other[0]}), expected .npz or .csv")
+        if len(paths) < 2:
+            _fail(f"demonstrations: expected at least 2 demonstrations (one CSV file each), got 1 ({paths[0]})")
+        read = [_read_demo_csv(p, robot) for p in paths]
+        has_ctx = [c is not None for _, c, _ in read]
+        if any(has_ctx) and not all(has_ctx):
+            _fail(f"demonstrations: context columns in {[str(p) for p, h in zip(paths, has_ctx) if h]} but not in "
+                  f"{[str(p) for p, h in zip(paths, has_ctx) if not h]}; give a context for every demonstration or none")
+        if all(has_ctx):
+            dims = {len(c) for _, c, _ in read}
+            if len(dims) != 1:
+                _fail(f"demonstrations: the CSV files have contexts of different sizes {sorted(dims)}")
+        contexts = np.stack([c for _, c, _ in read]) if all(has_ctx) else None
+        try:
+            demos = Demonstrations([q for q, _, _ in read], contexts, names=[p.stem for p in paths],
+                                   metadata={"durations_s": [d for _, _, d in read]})
+        except ValueError as exc:
+            _fail(str(exc))
+    dups = duplicate_demonstrations(demos)
+    if dups:
+        i, j = dups[0]
+        _fail(f"demonstrations: '{demos.names[j]}' duplicates '{demos.names[i]}' (identical samples); "
+              "a repeated demonstration fakes certainty in the distribution, remove it")
+    return demos
+
+
+def parse_context(values: Sequence[float] | None, demos: Demonstrations) -> tuple[Tensor | None, list[str]]:
+    """The conditioning context (S,) checked against the demonstrations' contexts, and warnings."""
+    S = demos.context_dim
+    if values is None:
+        if S is not None:
+            _fail(f"context: the demonstrations carry {S}-D contexts; pass --context with {S} values "
+                  f"(demonstrated range {_range(demos.contexts)})")
+        return None, []
+    c = np.asarray(values, dtype=np.float64)
+    if S is None:
+        _fail("context: the demonstrations carry no contexts, so a plan cannot be conditioned on one; drop --context")
+    if c.shape != (S,):
+        _fail(f"context: expected {S} values (the demonstrations' context dimension), got {len(c)}")
+    if not np.isfinite(c).all():
+        _fail(f"context: expected finite values, got {c.tolist()}")
+    lo, hi = demos.contexts.min(0), demos.contexts.max(0)
+    span = np.maximum(hi - lo, 1e-9)
+    warnings = []
+    outside = (c < lo - 0.25 * span) | (c > hi + 0.25 * span)
+    if outside.any():
+        warnings.append(f"context {c.tolist()} lies outside the demonstrated range {_range(demos.contexts)}: "
+                        "the conditional distribution extrapolates (it follows the nearest demonstrations)")
+    return torch.as_tensor(c), warnings
+
+
+def _range(c: np.ndarray) -> str:
+    return "[" + ", ".join(f"{a:.4g}..{b:.4g}" for a, b in zip(c.min(0), c.max(0))) + "]"
+
+
+# ====================================================================== obstacles
+@dataclasses.dataclass
+class ObstacleSet:
+    """The obstacles of one plan: a :class:`tgo.Scene`, a label per primitive (per type, in the
+    scene's order), the raw point clouds (for recordings) and the warnings met while reading."""
+
+    scene: Scene
+    labels: dict[str, list[str]]
+    clouds: list[np.ndarray]
+    warnings: list[str]
+
+    @property
+    def count(self) -> dict[str, int]:
+        return {k: len(v) for k, v in self.labels.items()}
+
+
+def _numbers(value, where: str, count: int | None = None, positive: bool = False) -> np.ndarray:
+    if isinstance(value, bool) or value is None:
+        _fail(f"{where}: expected numbers, got {value!r}")
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        _fail(f"{where}: expected numbers, got {value!r}")
+    if a.dtype == object or not np.isfinite(a).all():
+        _fail(f"{where}: expected finite numbers, got {value!r}")
+    if count is not None and a.shape != ((count,) if count > 0 else ()):
+        _fail(f"{where}: expected {count if count > 0 else 'one'} number{'s' if count != 0 else ''}, got {value!r}")
+    if positive and (a <= 0).any():
+        _fail(f"{where}: expected positive values, got {value!r}")
+    return a
+
+
+def _entries(data: dict, key: str, where: str) -> list[dict]:
+    items = data.get(key) or []
+    if not isinstance(items, list):
+        _fail(f"{where}: '{key}' must be a list of obstacles, got {type(items).__name__}")
+    for i, e in enumerate(items):
+        if not isinstance(e, dict):
+            _fail(f"{where}: {key}[{i}]: expected a mapping, got {type(e).__name__}")
+    return items
+
+
+_PRIMITIVE_KEYS = {
+    "spheres": {"name", "center", "radius"},
+    "boxes": {"name", "center", "size", "half_size", "rpy", "quaternion_wxyz"},
+    "cylinders": {"name", "center", "radius", "length", "axis"},
+}
+
+
+def _tgo_primitives(data: dict, where: str, P: int, scale: float) -> tuple[list[Scene], dict[str, list[str]]]:
+    parts, labels = [], {}
+    for key, allowed in _PRIMITIVE_KEYS.items():
+        items = _entries(data, key, where)
+        names = []
+        for i, e in enumerate(items):
+            unknown = sorted(set(e) - allowed)
+            if unknown:
+                _fail(f"{where}: {key}[{i}]: unknown key(s) {unknown}, expected some of {sorted(allowed)}")
+            names.append(str(e.get("name", f"{key[:-1] if key != 'boxes' else 'box'} {i}")))
+        if not items:
+            continue
+        w = lambda i, k: f"{where}: {key}[{i}] ('{names[i]}'): {k}"
+        need = lambda i, e, k: e[k] if k in e else _fail(f"{where}: {key}[{i}] ('{names[i]}'): missing key '{k}'")
+        c = np.stack([_numbers(need(i, e, "center"), w(i, "center"), P) for i, e in enumerate(items)]) * scale
+        if key == "spheres":
+            r = np.array([_numbers(need(i, e, "radius"), w(i, "radius"), 0, True) for i, e in enumerate(items)]) * scale
+            parts.append(Scene.spheres(torch.as_tensor(c), torch.as_tensor(r)))
+            labels["sphere"] = [f"sphere '{n}'" for n in names]
+        elif key == "boxes":
+            h, R = [], []
+            for i, e in enumerate(items):
+                if ("size" in e) == ("half_size" in e):
+                    _fail(f"{where}: boxes[{i}] ('{names[i]}'): give one of 'size' (full side lengths) or 'half_size'")
+                s = _numbers(e.get("size", e.get("half_size")), w(i, "size" if "size" in e else "half_size"), P, True)
+                h.append(s / 2 if "size" in e else s)
+                if "rpy" in e and "quaternion_wxyz" in e:
+                    _fail(f"{where}: boxes[{i}] ('{names[i]}'): give one of 'rpy' or 'quaternion_wxyz'")
+                if P == 2:
+                    if "quaternion_wxyz" in e:
+                        _fail(f"{where}: boxes[{i}] ('{names[i]}'): a planar box takes 'rpy: [angle]', not a quaternion")
+                    a = float(_numbers(e.get("rpy", [0.0]), w(i, "rpy"), 1)[0])
+                    R.append(np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]))
+                elif "quaternion_wxyz" in e:
+                    try:
+                        R.append(quaternion_matrix(_numbers(e["quaternion_wxyz"], w(i, "quaternion_wxyz"), 4),
+                                                   w(i, "quaternion_wxyz")).numpy())
+                    except ValueError as exc:
+                        _fail(str(exc))
+                else:
+                    R.append(rpy_matrix(_numbers(e.get("rpy", [0, 0, 0]), w(i, "rpy"), 3)))
+            parts.append(Scene.boxes(torch.as_tensor(c), torch.as_tensor(np.stack(h) * scale), torch.as_tensor(np.stack(R))))
+            labels["box"] = [f"box '{n}'" for n in names]
+        else:
+            if P != 3:
+                _fail(f"{where}: cylinders are 3-D obstacles; robot task space is {P}-D (use spheres or boxes)")
+            r = np.array([_numbers(need(i, e, "radius"), w(i, "radius"), 0, True) for i, e in enumerate(items)]) * scale
+            L = np.array([_numbers(need(i, e, "length"), w(i, "length"), 0, True) for i, e in enumerate(items)]) * scale
+            ax = []
+            for i, e in enumerate(items):
+                a = _numbers(e.get("axis", [0, 0, 1]), w(i, "axis"), 3)
+                if np.linalg.norm(a) < 1e-9:
+                    _fail(f"{w(i, 'axis')}: expected a nonzero direction, got {a.tolist()}")
+                ax.append(a / np.linalg.norm(a))
+            parts.append(Scene.cylinders(torch.as_tensor(c), torch.as_tensor(r), torch.as_tensor(L / 2), torch.as_tensor(np.stack(ax))))
+            labels["cylinder"] = [f"cylinder '{n}'" for n in names]
+    return parts, labels
+
+
+def _world_primitives(data: dict, where: str, P: int, scale: float) -> tuple[list[Scene], dict[str, list[str]]]:
+    """The cuRobo / MotionBenchMaker world form {cuboid: {name: {dims, pose}}, cylinder: {...}}."""
+
+    if P != 3:
+        _fail(f"{where}: the cuboid/cylinder world form is 3-D; robot task space is {P}-D")
+    try:
+        scene, names = obstacle_scene(data, where)
+    except ValueError as exc:
+        _fail(str(exc))
+    if scale != 1.0:
+        scene = _scaled(scene, scale)
+    labels, k = {}, 0
+    for kind, key in (("box", "cuboid"), ("cylinder", "cylinder")):
+        group = data.get(key) or {}
+        if group:
+            labels[kind] = [f"{key} '{n}'" for n in names[k : k + len(group)]]
+            k += len(group)
+    return [scene], labels
+
+
+def _scaled(scene: Scene, s: float) -> Scene:
+    lengths = {"centers", "radii", "half_sizes", "half_lengths"}
+    return Scene({k: {n: t * s if n in lengths else t for n, t in p.items()} for k, p in scene.primitives.items()}, scene.dim)
+
+
+def _load_primitives(path: Path, P: int, units: str | None) -> tuple[list[Scene], dict[str, list[str]], float]:
+    where = f"obstacles: {path}"
+    data = _yaml(path, "obstacles")
+    if data is None:
+        _fail(f"{where}: the file is empty")
+    if not isinstance(data, dict):
+        _fail(f"{where}: expected a mapping with 'spheres', 'boxes' and/or 'cylinders', got {type(data).__name__}")
+    unit = data.get("units", units or "m")
+    if unit not in UNITS:
+        _fail(f"{where}: units: expected one of {list(UNITS)}, got {unit!r}")
+    scale = UNITS[unit]
+    keys = set(data) - {"units"}
+    world = {"cuboid", "cylinder", "mesh", "sphere", "capsule"}
+    if keys & world and not keys & set(_PRIMITIVE_KEYS):
+        if keys - {"cuboid", "cylinder"}:
+            _fail(f"{where}: unsupported obstacle type(s) {sorted(keys - {'cuboid', 'cylinder'})}, expected 'cuboid' and 'cylinder'")
+        parts, labels = _world_primitives(data, where, P, scale)
+    else:
+        unknown = sorted(keys - set(_PRIMITIVE_KEYS))
+        if unknown:
+            _fail(f"{where}: unknown key(s) {unknown}, expected 'units', 'spheres', 'boxes', 'cylinders'")
+        parts, labels = _tgo_primitives(data, where, P, scale)
+    if not parts:
+        _fail(f"{where}: the file lists no obstacles")
+    return parts, labels, scale
+
+
+def _far(scene_or_points, robot_base: np.ndarray) -> float:
+    return float(np.abs(scene_or_points - robot_base).max()) if len(scene_or_points) else 0.0
+
+
+def load_obstacles(
+    robot: Robot,
+    point_clouds: Sequence[str | Path] = (),
+    primitives: Sequence[str | Path] = (),
+    voxel: float = 0.02,
+    units: str = "m",
+) -> ObstacleSet:
+    """One scene from point-cloud files (``.ply``, ``.pcd``, ``.xyz``/``.txt``/``.csv``, each
+    covered by voxel spheres of side ``voxel`` m) and YAML primitive files. ``units`` is the
+    point clouds' unit (and the primitive files' default); a cloud or primitive more than
+    20 m from the origin with ``units="m"`` gets a warning that it looks like millimetres."""
+    from .pointcloud import load_point_cloud, voxel_spheres
+
+    if units not in UNITS:
+        _fail(f"obstacles: units: expected one of {list(UNITS)}, got {units!r}")
+    if not (isinstance(voxel, (int, float)) and math.isfinite(voxel) and voxel > 0):
+        _fail(f"obstacles: expected a voxel size > 0 (m), got {voxel!r}")
+    P = robot.task_dim
+    parts: list[Scene] = []
+    labels: dict[str, list[str]] = {}
+    clouds, warnings = [], []
+
+    def add(kind_labels: dict[str, list[str]]):
+        for k, v in kind_labels.items():
+            labels.setdefault(k, []).extend(v)
+
+    for p in map(Path, point_clouds):
+        _existing(p, "point cloud")
+        try:
+            pts = load_point_cloud(p)
+        except ValueError as exc:
+            if str(exc).startswith("point cloud:"):
+                _fail(str(exc))
+            _fail(f"point cloud: {p}: cannot read it ({exc})")
+        except Exception as exc:  # numpy, trimesh and the PCD reader raise many kinds
+            _fail(f"point cloud: {p}: cannot read it ({type(exc).__name__}: {exc})")
+        if len(pts) == 0:
+            _fail(f"point cloud: {p}: the file holds no (finite) points")
+        pts = pts * UNITS[units]
+        if units == "m" and _far(pts, 0.0) > MM_SUSPICION_M:
+            warnings.append(f"point cloud {p} reaches {_far(pts, 0.0):.4g} m from the origin: it looks like millimetres; "
+                            "pass --units mm if it is")
+        pts = pts[:, list(robot.task_axes)]
+        centers, radii = voxel_spheres(pts, voxel)
+        parts.append(Scene.spheres(torch.as_tensor(centers), torch.as_tensor(radii)))
+        add({"sphere": [f"point-cloud sphere {i} of {p.name} at {np.round(c, 3).tolist()}" for i, c in enumerate(centers)]})
+        clouds.append(pts)
+    for p in map(Path, primitives):
+        sc, lb, scale = _load_primitives(p, P, None if units == "m" else units)
+        for s in sc:
+            far = max((float(t.abs().max()) for t in (prm["centers"] for prm in s.primitives.values()) if t.numel()), default=0.0)
+            if scale == 1.0 and far > MM_SUSPICION_M:
+                warnings.append(f"obstacles {p} reach {far:.4g} m from the origin: they look like millimetres; "
+                                "add 'units: mm' to the file if they are")
+        parts += sc
+        add(lb)
+    if not parts:
+        scene = Scene.empty(P)
+    else:
+        scene = Scene.merge(parts)
+    return ObstacleSet(scene, labels, clouds, warnings)
+
+
+# ====================================================================== collisions
+def _one_per_batch(params: dict[str, Tensor]) -> dict[str, Tensor]:
+    """(1, K, ...) primitive parameters -> (K, 1, ...): a batch of K one-primitive scenes."""
+    return {n: t.transpose(0, 1) for n, t in params.items()}
+
+
+def collisions(robot: Robot, obstacles: ObstacleSet, q: Tensor, limit: int = 5) -> list[str]:
+    """Descriptions of the body spheres of configuration ``q`` (D,) that touch or penetrate an
+    obstacle (signed distance minus sphere radius <= 0), deepest first, at most ``limit``."""
+    scene = obstacles.scene
+    x = robot.kinematics(q.reshape(1, -1).to(torch.float64), validate=False).positions[0, 1:]  # (U, P)
+    radii = robot.radii(x)
+    hits = []
+    for kind, params in scene.primitives.items():
+        K = params["valid"].shape[1]
+        if K == 0:
+            continue
+        per = Scene({kind: _one_per_batch(params)}, scene.dim)
+        d, _ = per.signed_distance(x[None].expand(K, -1, -1))  # (K, U)
+        pen = d - radii  # (K, U)
+        for k, u in (pen <= 0).nonzero().tolist():
+            hits.append((float(pen[k, u]), k, u, kind))
+    hits.sort()
+    out = []
+    for depth, k, u, kind in hits[:limit]:
+        link = robot.body.links[u]
+        index = u - robot.body.links.index(link)
+        out.append(f"body sphere {index} on link '{link}' (radius {float(radii[u]):.3g} m) and "
+                   f"{obstacles.labels[kind][k]} (penetration {-depth:.3g} m)")
+    if len(hits) > limit:
+        out.append(f"... and {len(hits) - limit} more contacts")
+    return out
