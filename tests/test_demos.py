@@ -293,3 +293,18 @@ def test_npz_malformed(tmp_path, rng):
     nan_data = dict(data, traj_002=np.full((5, 2), np.nan))
     with pytest.raises(ValueError, match="finite"):
         Demonstrations.load(write("g.npz", **nan_data))
+
+
+def test_dtw_c_path_equals_the_python_path():
+    """align() uses dtaidistance's C library when the wheel has it; the path must be the
+    pure-Python reference path, including on read-only inputs."""
+    pytest.importorskip("dtaidistance.dtw_cc")
+    from dtaidistance import dtw_ndim
+
+    from tgo.demos import _warping_path
+
+    rng = np.random.default_rng(3)
+    for D in (1, 2, 7):
+        a, b = rng.random((40, D)), rng.random((55, D))
+        a.setflags(write=False)
+        assert _warping_path(dtw_ndim, a, b) == dtw_ndim.warping_path(a, b)

@@ -88,6 +88,18 @@ def read_npz(path: str | Path, what: str) -> dict[str, np.ndarray]:
     except Exception as exc:
         raise ValueError(f"{what}: could not read {path} as a pickle-free .npz: {exc}") from exc
 
+def _warping_path(dtw_ndim, a: np.ndarray, b: np.ndarray):
+    """dtaidistance's exact DTW path, by its C library when present (same path as pure Python)."""
+    try:
+        from dtaidistance import dtw_cc  # noqa: F401  (compiled extension of the wheel)
+    except ImportError:
+        return dtw_ndim.warping_path(a, b)
+    if a.shape[1] == 1:  # dtaidistance's C n-dim path rejects D = 1
+        return dtw_ndim.warping_path(a, b)
+    # the C path takes writable float64 buffers; the demos' arrays are read-only
+    return dtw_ndim.warping_path(np.array(a, dtype=np.float64), np.array(b, dtype=np.float64), use_c=True)
+
+
 class Demonstrations:
     """M demonstrated joint trajectories ``(T_i, D)`` with optional contexts ``(M, S)``.
 
@@ -259,7 +271,8 @@ class Demonstrations:
         median for even M, first such demo on ties). For every other demo the full, unconstrained
         DTW warping path to the reference is computed with
         :func:`dtaidistance.dtw_ndim.warping_path` (squared Euclidean cost over all D joints, no
-        window, no pruning). Sample r of the aligned demo is the mean of all samples of the demo
+        window, no pruning; its C implementation where the installed wheel has it, which gives the
+        same path ~300x faster than the pure-Python one). Sample r of the aligned demo is the mean of all samples of the demo
         that the path matches with reference sample r, so every aligned demo has the reference's
         length and the reference itself is returned unchanged. Contexts, names and metadata are kept.
         """
@@ -273,7 +286,7 @@ class Demonstrations:
             if i == ref_idx:
                 out.append(ref.copy())
                 continue
-            path = np.asarray(dtw_ndim.warping_path(ref, np.ascontiguousarray(traj)), dtype=np.int64)  # (L, 2)
+            path = np.asarray(_warping_path(dtw_ndim, ref, np.ascontiguousarray(traj)), dtype=np.int64)  # (L, 2)
             r_idx, k_idx = path[:, 0], path[:, 1]
             counts = np.bincount(r_idx, minlength=T_r)  # (T_r,)
             if counts.shape[0] != T_r or (counts == 0).any():  # a DTW path visits every index
