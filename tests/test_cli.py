@@ -224,3 +224,24 @@ def test_no_pickle_and_no_eval_in_the_package():
         text = path.read_text()
         for bad in ("allow_pickle=True", "import pickle", "pickle.load", "eval(", "exec(", "yaml.load(", "torch.load("):
             assert bad not in text, f"{path.relative_to(root)} uses {bad}"
+
+
+@pytest.mark.parametrize("name", ["panda", "planar"])
+def test_shipped_cli_configs_are_valid(name):
+    """conf/cli/*.yaml pass the same key and type checks as a user's file."""
+    import argparse
+
+    path = Path(__file__).parents[1] / "conf" / "cli" / f"{name}.yaml"
+    args = argparse.Namespace(config=str(path), method=None, iterations=None, weights=None)
+    cfg = cli.planner_config(args)
+    data = yaml.safe_load(path.read_text())
+    assert cfg.iterations == data["iterations"] and cfg.weights.obs == data["weights"]["obs"]
+
+
+def test_csv_with_a_byte_order_mark_reads(tmp_path, capsys):
+    a = tmp_path / "a.csv"
+    a.write_text("\ufeff" + (CORPUS / "csv_ok_a.csv").read_text(), encoding="utf-8")
+    out = tmp_path / "run"
+    code, _, stderr = run(["plan", "--robot", "planar3", "--demos", a, CORPUS / "csv_ok_b.csv", "--iterations", 2,
+                           "--out", out, "--quiet"], capsys)
+    assert code == cli.EXIT_OK, stderr

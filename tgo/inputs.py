@@ -72,7 +72,9 @@ UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 # A point cloud (or primitive) farther than this from the robot's base, in metres, is taken as a
 # sign of millimetres: no manipulator reaches 20 m.
 MM_SUSPICION_M = 20.0
+MANY_SPHERES = 5000  # voxel spheres of one point cloud above which a warning suggests a coarser voxel
 TIME_COLUMNS = ("time", "t")
+URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 _CONTEXT_COLUMN = re.compile(r"^(context|context_.*|ctx_.*)$", re.IGNORECASE)
 
 
@@ -170,13 +172,54 @@ def load_robot(
     links = [l.get("name") for l in root.findall("link")]
     if not links:
         _fail(f"robot URDF: {path}: the file has no <link> elements")
+    where = f"robot URDF: {path}"
+    twice = sorted({l for l in links if links.count(l) > 1})
+    if twice:
+        _fail(f"{where}: link '{twice[0]}' is defined more than once")
     joint_names = [j.get("name") for j in root.findall("joint")]
+    twice = sorted({j for j in joint_names if joint_names.count(j) > 1})
+    if twice:
+        _fail(f"{where}: joint '{twice[0]}' is defined more than once")
+    parent_of: dict[str, str] = {}
     for j in root.findall("joint"):
+        name, kind = j.get("name"), j.get("type")
+        if kind not in URDF_JOINT_TYPES:
+            _fail(f"{where}: joint '{name}' has type '{kind}'; tgo supports {', '.join(URDF_JOINT_TYPES)} joints")
+        ends = {}
         for tag in ("parent", "child"):
             e = j.find(tag)
             if e is None or e.get("link") not in links:
-                _fail(f"robot URDF: {path}: joint '{j.get('name')}' names a missing {tag} link "
-                      f"'{None if e is None else e.get('link')}'")
+                _fail(f"{where}: joint '{name}' names a missing {tag} link '{None if e is None else e.get('link')}'")
+            ends[tag] = e.get("link")
+        if ends["child"] in parent_of:
+            _fail(f"{where}: link '{ends['child']}' is the child of two joints ('{parent_of[ends['child']]}' and '{name}')")
+        parent_of[ends["child"]] = name
+        if kind in ("revolute", "prismatic"):
+            lim = j.find("limit")
+            if lim is None or lim.get("lower") is None or lim.get("upper") is None:
+                _fail(f"{where}: {kind} joint '{name}' has no <limit lower=... upper=...>; the URDF format requires one "
+                      "(use type 'continuous' for an unlimited revolute joint)")
+            try:
+                lo, hi = float(lim.get("lower")), float(lim.get("upper"))
+            except ValueError:
+                _fail(f"{where}: joint '{name}': <limit> lower/upper are not numbers: {lim.get('lower')!r}, {lim.get('upper')!r}")
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                _fail(f"{where}: joint '{name}': expected finite limits with lower <= upper, got [{lo}, {hi}]")
+    roots = [l for l in links if l not in parent_of]
+    if len(roots) != 1:
+        _fail(f"{where}: expected one root link (a link that is no joint's child), got {roots or 'none (the joints form a cycle)'}")
+    children: dict[str, list[str]] = {}
+    for j in root.findall("joint"):
+        children.setdefault(j.find("parent").get("link"), []).append(j.find("child").get("link"))
+    seen, todo = set(), [roots[0]]
+    while todo:
+        link = todo.pop()
+        if link not in seen:
+            seen.add(link)
+            todo += children.get(link, [])
+    if len(seen) != len(links):
+        _fail(f"{where}: links {sorted(set(links) - seen)} cannot be reached from the root link '{roots[0]}' "
+              "(the joints form a cycle)")
     for name in fixed_joints or {}:
         if name not in joint_names:
             _fail(f"robot URDF: {path}: --fixed-joint names an unknown joint '{name}', the URDF has {joint_names}")
@@ -247,7 +290,7 @@ def _float_cell(cell: str, path: Path, row: int, column: str) -> float:
 
 def _read_demo_csv(path: Path, robot: Robot) -> tuple[np.ndarray, np.ndarray | None, float]:
     """(samples (T, D) on a uniform time grid, context (S,) or None, duration) of one CSV demonstration."""
-    text = _read_text(path, "demonstration CSV")
+    text = _read_text(path, "demonstration CSV").lstrip("\ufeff")  # spreadsheet exports may start with a BOM
     rows = [r for r in csv.reader(text.splitlines()) if r and not r[0].lstrip().startswith("#")]
     if not rows:
         _fail(f"demonstration CSV: {path}: the file is empty")
@@ -582,6 +625,9 @@ def load_obstacles(
                             "pass --units mm if it is")
         pts = pts[:, list(robot.task_axes)]
         centers, radii = voxel_spheres(pts, voxel)
+        if len(radii) > MANY_SPHERES:
+            warnings.append(f"point cloud {p} becomes {len(radii)} voxel spheres at --voxel {voxel:g}: planning time grows "
+                            "with the sphere count; crop the cloud to the workspace or use a larger --voxel")
         parts.append(Scene.spheres(torch.as_tensor(centers), torch.as_tensor(radii)))
         add({"sphere": [f"point-cloud sphere {i} of {p.name} at {np.round(c, 3).tolist()}" for i, c in enumerate(centers)]})
         clouds.append(pts)

@@ -41,6 +41,13 @@ cases:
   urdf_unknown_fixed_joint: ['plan --quiet --out {out} --robot {corpus}/two_link.urdf --fixed-joint elbow=0.3 --demos {corpus}/demos_wrong_dof.npz', "--fixed-joint names an unknown joint 'elbow'"]
   urdf_dof_mismatch: ['plan --quiet --out {out} --robot {corpus}/two_link.urdf --demos {corpus}/demos_ok.npz', "expected 2 joints for robot 'two_link', the file has 3"]
   body_spheres_bad: ['plan --quiet --out {out} --robot {corpus}/two_link.urdf --body-spheres {corpus}/body_spheres_bad.yaml --demos {corpus}/demos_wrong_dof.npz', "expected keys 'link' and 'radius'"]
+  urdf_nolimit: ['plan --quiet --out {out} --robot {corpus}/urdf_nolimit.urdf --demos {corpus}/demos_wrong_dof.npz', "revolute joint 'j1' has no <limit lower=... upper=...>"]
+  urdf_floating: ['plan --quiet --out {out} --robot {corpus}/urdf_floating.urdf --demos {corpus}/demos_wrong_dof.npz', "joint 'j1' has type 'floating'; tgo supports revolute, continuous, prismatic, fixed joints"]
+  urdf_unknown_joint_type: ['plan --quiet --out {out} --robot {corpus}/urdf_unknowntype.urdf --demos {corpus}/demos_wrong_dof.npz', "joint 'j1' has type 'hinge'"]
+  urdf_duplicate_link: ['plan --quiet --out {out} --robot {corpus}/urdf_duplink.urdf --demos {corpus}/demos_wrong_dof.npz', "link 'l1' is defined more than once"]
+  urdf_cycle: ['plan --quiet --out {out} --robot {corpus}/urdf_cycle.urdf --demos {corpus}/demos_wrong_dof.npz', "cannot be reached from the root link 'base' (the joints form a cycle)"]
+  urdf_bad_origin: ['plan --quiet --out {out} --robot {corpus}/urdf_badorigin.urdf --demos {corpus}/demos_wrong_dof.npz', "could not convert string to float: 'zero'"]
+  body_spheres_unknown_link: ['plan --quiet --out {out} --robot {corpus}/two_link.urdf --body-spheres {corpus}/body_spheres_unknown_link.yaml --demos {corpus}/demos_wrong_dof.npz', "unknown link 'l9', expected one of ['base', 'l1', 'l2', 'tip']"]
   builtin_with_urdf_option: ['plan --quiet --out {out} --robot planar3 --ee-link link3 --demos {corpus}/demos_ok.npz', "apply to URDF files, not to the built-in 'planar3'"]
   # ---------------------------------------------------------------- obstacle primitives
   obstacles_empty: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/demos_ok.npz --obstacles {corpus}/obstacles_empty.yaml', "the file is empty"]

@@ -1,0 +1,1 @@
+- {link: l9, offset: [0.1, 0, 0], radius: 0.05}
