@@ -245,3 +245,28 @@ def test_csv_with_a_byte_order_mark_reads(tmp_path, capsys):
     code, _, stderr = run(["plan", "--robot", "planar3", "--demos", a, CORPUS / "csv_ok_b.csv", "--iterations", 2,
                            "--out", out, "--quiet"], capsys)
     assert code == cli.EXIT_OK, stderr
+
+
+def test_multiple_seeds(tmp_path, capsys):
+    """--seeds S plans S initial trajectories in one batch and keeps the best collision-free one:
+    the chosen plan's flag agrees with an independent dense check, its ends are the problem's."""
+    import torch
+
+    robot = tgo.Robot.builtin("planar3")
+    demos = tgo.Demonstrations.load(tgo.data_path("planar_demos.npz")).align().resample(64)
+    mean = tgo.TrajectoryDistribution(robot, demos, bandwidth=0.1).condition().mean_q[0]
+    x, y = robot.end_effector(mean)[0][32].tolist()
+    ball = tmp_path / "ball.yaml"
+    ball.write_text(f"spheres:\n  - {{name: ball, center: [{x}, {y}], radius: 0.05}}\n")
+    out = tmp_path / "run"
+    code, _, stderr = run(["plan", *PLANAR, "--obstacles", ball, "--iterations", 20, "--seeds", 8, "--out", out], capsys)
+    assert "of 8 kept" in stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["seeds"]["count"] == 8
+    assert code == (cli.EXIT_OK if m["collision_free"] else cli.EXIT_COLLISION)
+    with np.load(out / "trajectory.npz") as f:
+        q = torch.as_tensor(f["q"])[None]
+    scene = tgo.Scene.spheres(torch.tensor([[x, y]], dtype=torch.float64), torch.tensor([0.05], dtype=torch.float64))
+    free, clearance = tgo.collision_check(robot, scene, q)
+    assert bool(free[0]) == m["collision_free"] and float(clearance[0]) == pytest.approx(m["min_clearance_m"], abs=1e-12)
+    np.testing.assert_allclose(q[0, [0, -1]].numpy(), mean[[0, -1]].numpy(), atol=1e-12)

@@ -98,6 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--weights", type=_finite, nargs=4, metavar=("SMOOTH", "OBS", "DEMO", "MAN"), help="cost weights")
     g.add_argument("--iterations", type=int, help="iteration budget (default 200)")
     g.add_argument("--waypoints", type=int, default=64, help="trajectory waypoints N (default 64)")
+    g.add_argument("--seeds", type=int, default=1,
+                   help="initial trajectories optimized together (smooth perturbations of the first; the best "
+                        "collision-free one is kept; default 1)")
+    g.add_argument("--seed-scale", type=_finite, default=0.3, help="largest perturbation of a seed, rad (default 0.3)")
+    g.add_argument("--random-seed", type=int, default=1, help="seed of the perturbations' random numbers (default 1)")
     g.add_argument("--start", type=_finite, nargs="+", help="start configuration (default: the conditional mean's)")
     g.add_argument("--goal", type=_finite, nargs="+", help="goal configuration (default: the conditional mean's)")
     g.add_argument("--duration", type=_finite, default=None,
@@ -234,6 +239,7 @@ def cmd_plan(args) -> int:
     from . import inputs
     from .distribution import TrajectoryDistribution
     from .inputs import InputError
+    from .multistart import plan_multistart
     from .planner import Planner
 
     t0 = time.perf_counter()
@@ -242,6 +248,10 @@ def cmd_plan(args) -> int:
         raise InputError(f"--waypoints: expected at least 3, got {args.waypoints}")
     if args.iterations is not None and args.iterations < 0:
         raise InputError(f"--iterations: expected >= 0, got {args.iterations}")
+    if args.seeds < 1:
+        raise InputError(f"--seeds: expected at least 1, got {args.seeds}")
+    if args.seed_scale < 0:
+        raise InputError(f"--seed-scale: expected >= 0 rad, got {args.seed_scale}")
     if args.smooth < 0:
         raise InputError(f"--smooth: expected >= 0 samples, got {args.smooth}")
     if args.duration is not None and args.duration <= 0:
@@ -302,11 +312,20 @@ def cmd_plan(args) -> int:
     def progress(it, cost, active):
         if bar is not None:
             bar.update(1)
-            bar.set_postfix(cost=f"{float(cost[0]):.4g}")
+            bar.set_postfix(cost=f"{float(cost.min()):.4g}")
 
     t_plan = time.perf_counter()
     try:
-        result = Planner(robot, cfg).plan(init, obstacles.scene, cond, callback=progress)
+        planner = Planner(robot, cfg)
+        if args.seeds == 1:
+            result = planner.plan(init, obstacles.scene, cond, callback=progress)
+        else:
+            ms = plan_multistart(planner, init, obstacles.scene, cond, seeds=args.seeds, scale=args.seed_scale,
+                                 generator=torch.Generator().manual_seed(args.random_seed), callback=progress)
+            best = int(ms.best_seed[0])
+            result = ms.all[ms.index(0, best)]
+            result.initial = init  # the problem's initial trajectory (seed 0), not the perturbed seed
+            _log(args, f"seed {best} of {args.seeds} kept; {int(ms.num_feasible[0])} of {args.seeds} collision-free")
     except ValueError as exc:
         raise InputError(str(exc)) from None
     finally:
@@ -369,6 +388,7 @@ def _metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings
                            "context_dim": demos.context_dim, "align": args.align},
         "context": None if context is None else context.tolist(),
         "obstacles": obstacles.count,
+        "seeds": {"count": args.seeds, "scale_rad": args.seed_scale, "random_seed": args.random_seed},
         "planner": {"method": cfg.method.value, "waypoints": int(traj.shape[1]), "iterations_budget": cfg.iterations,
                     "weights": dataclasses.asdict(cfg.weights), "gradient": cfg.gradient.value},
         "warnings": warnings,

@@ -188,7 +188,7 @@ def _plan_in_rounds(planner: Planner, starts: Tensor, scene: Scene, guide, weigh
 
 def plan_multistart(planner: Planner, init: Tensor, scene: Scene, guide=None, weights=None, seeds: int = 8,
                     scale=0.3, generator: torch.Generator | None = None, mode: str = "perturb",
-                    check_every: int | None = None) -> MultiStartResult:
+                    check_every: int | None = None, callback=None) -> MultiStartResult:
     """Plan B problems from S initial trajectories each, in one batched :meth:`Planner.plan` call.
 
     init (B, N, D): the problems' initial trajectories (rows 0 and N−1 are the start and goal).
@@ -203,7 +203,8 @@ def plan_multistart(planner: Planner, init: Tensor, scene: Scene, guide=None, we
     check_every: plan anytime, ``check_every`` iterations at a time (up to the planner's
     ``iterations``); a problem stops as soon as one of its seeds is feasible (or all converged),
     so easy problems return early. ``all`` is then None and ``iterations_run`` says how many
-    iterations the last active problem ran."""
+    iterations the last active problem ran. callback: passed to :meth:`Planner.plan` (one-call
+    mode only), e.g. for a progress bar."""
     starts = multistart_initial(planner, init, guide, seeds, scale, generator, mode)
     B, N, D = init.shape
     S = int(seeds)
@@ -216,7 +217,8 @@ def plan_multistart(planner: Planner, init: Tensor, scene: Scene, guide=None, we
         res = None
     else:
         p = torch.arange(B, device=init.device).repeat_interleave(S)  # problem of every row
-        res = planner.plan(starts, _take_scene(scene, p), _take_guide(guide, p, B), _take_weights(weights, p, B))
+        res = planner.plan(starts, _take_scene(scene, p), _take_guide(guide, p, B), _take_weights(weights, p, B),
+                           callback=callback)
         traj_all, final, ok = res.trajectory, res.cost[:, -1], res.collision_free & res.within_limits
         ran = int(res.cost.shape[1] - 1)
     final = final.reshape(B, S)
