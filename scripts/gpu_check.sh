@@ -6,8 +6,8 @@ set -uo pipefail
 OUT="${OUT:-.}"
 PY="${PYTHON:-python}"
 "$PY" -c "import torch; assert torch.cuda.is_available(), 'no CUDA device'; print('cuda:', torch.cuda.get_device_name(), 'torch', torch.__version__)" || exit 1
-# 1. CPU-vs-CUDA equality tests (kinematics, banded solve, planar plans, a float32 Panda batch)
-timeout 120 "$PY" -m pytest -q tests/test_cuda.py tests/test_distribution.py -k "cuda or CUDA"
+# 1. CPU-vs-CUDA equality tests (kinematics, banded solve, planar plans, a float32 Panda batch, tgo plan --device cuda)
+timeout 150 "$PY" -m pytest -q tests/test_cuda.py tests/test_distribution.py tests/test_cli.py -k "cuda or CUDA or device"
 status=$?
 # 2. the benchmark on CUDA
 timeout 120 "$PY" scripts/bench.py device=cuda dtype=float32 repeats=5 'batch_sizes=[1,16,64,256,1024]' out="$OUT/bench_cuda_f32.json" || status=1

@@ -270,3 +270,20 @@ def test_multiple_seeds(tmp_path, capsys):
     free, clearance = tgo.collision_check(robot, scene, q)
     assert bool(free[0]) == m["collision_free"] and float(clearance[0]) == pytest.approx(m["min_clearance_m"], abs=1e-12)
     np.testing.assert_allclose(q[0, [0, -1]].numpy(), mean[[0, -1]].numpy(), atol=1e-12)
+
+
+def test_device_flag(tmp_path, capsys):
+    """--device cuda plans on the GPU where there is one (the result equals the CPU plan to
+    1e-9); without CUDA it is bad input with one message."""
+    import torch
+
+    out = tmp_path / "run"
+    code, _, stderr = run(["plan", *PLANAR, "--iterations", 10, "--device", "cuda", "--out", out, "--quiet"], capsys)
+    if not torch.cuda.is_available():
+        assert code == cli.EXIT_INPUT and "CUDA is not available" in stderr and not out.exists()
+        return
+    assert code == cli.EXIT_OK, stderr
+    cpu = tmp_path / "cpu"
+    assert run(["plan", *PLANAR, "--iterations", 10, "--out", cpu, "--quiet"], capsys)[0] == cli.EXIT_OK
+    with np.load(out / "trajectory.npz") as a, np.load(cpu / "trajectory.npz") as b:
+        np.testing.assert_allclose(a["q"], b["q"], atol=1e-9)

@@ -107,6 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--goal", type=_finite, nargs="+", help="goal configuration (default: the conditional mean's)")
     g.add_argument("--duration", type=_finite, default=None,
                    help="duration (s) for the CSV time stamps (default: the demonstrations' mean duration, else 1)")
+    g.add_argument("--device", default="cpu", help="torch device to plan on: cpu (default), cuda, cuda:1, ...")
     g = p.add_argument_group("output")
     g.add_argument("--out", required=True, help="output folder (created; existing files of the same names are replaced)")
     g.add_argument("--quiet", action="store_true", help="no progress bar or stage messages")
@@ -256,6 +257,7 @@ def cmd_plan(args) -> int:
         raise InputError(f"--smooth: expected >= 0 samples, got {args.smooth}")
     if args.duration is not None and args.duration <= 0:
         raise InputError(f"--duration: expected a positive number of seconds, got {args.duration}")
+    device = _device(args.device)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out: {out} exists and is not a folder")
@@ -317,14 +319,15 @@ def cmd_plan(args) -> int:
     t_plan = time.perf_counter()
     try:
         planner = Planner(robot, cfg)
+        on = dict(init=init.to(device), scene=obstacles.scene.to(device=device), guide=cond.to(device=device))
         if args.seeds == 1:
-            result = planner.plan(init, obstacles.scene, cond, callback=progress)
+            result = planner.plan(on["init"], on["scene"], on["guide"], callback=progress)
         else:
-            ms = plan_multistart(planner, init, obstacles.scene, cond, seeds=args.seeds, scale=args.seed_scale,
-                                 generator=torch.Generator().manual_seed(args.random_seed), callback=progress)
+            ms = plan_multistart(planner, on["init"], on["scene"], on["guide"], seeds=args.seeds, scale=args.seed_scale,
+                                 generator=torch.Generator(device=device).manual_seed(args.random_seed), callback=progress)
             best = int(ms.best_seed[0])
             result = ms.all[ms.index(0, best)]
-            result.initial = init  # the problem's initial trajectory (seed 0), not the perturbed seed
+            result.initial = on["init"]  # the problem's initial trajectory (seed 0), not the perturbed seed
             _log(args, f"seed {best} of {args.seeds} kept; {int(ms.num_feasible[0])} of {args.seeds} collision-free")
     except ValueError as exc:
         raise InputError(str(exc)) from None
@@ -332,6 +335,7 @@ def cmd_plan(args) -> int:
         if bar is not None:
             bar.close()
     plan_s = time.perf_counter() - t_plan
+    result = _on_cpu(result)
 
     # ---------------------------------------------------------------- outputs (staged, then moved)
     duration = args.duration
@@ -361,6 +365,38 @@ def cmd_plan(args) -> int:
     return EXIT_OK if ok else EXIT_COLLISION
 
 
+def _device(name: str):
+    import torch
+
+    from .inputs import InputError
+
+    try:
+        device = torch.device(name)
+    except (RuntimeError, ValueError):
+        raise InputError(f"--device: '{name}' is not a torch device (cpu, cuda, cuda:0, ...)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(f"--device: '{name}' requested, but CUDA is not available to this torch build "
+                         f"({torch.__version__})")
+    if device.type not in ("cpu", "cuda"):
+        raise InputError(f"--device: expected cpu or cuda, got '{name}'")
+    if device.type == "cuda" and device.index is not None and device.index >= torch.cuda.device_count():
+        raise InputError(f"--device: '{name}' requested, but only {torch.cuda.device_count()} CUDA device(s) exist")
+    return device
+
+
+def _on_cpu(result):
+    """A PlanResult with every tensor moved to the CPU (for the output files)."""
+    moved = {}
+    for f in dataclasses.fields(result):
+        v = getattr(result, f.name)
+        if hasattr(v, "cpu"):
+            v = v.cpu()
+        elif isinstance(v, dict):
+            v = {k: t.cpu() for k, t in v.items()}
+        moved[f.name] = v
+    return type(result)(**moved)
+
+
 def _metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings, plan_s, total_s, duration) -> dict:
     from .metrics import smoothness
 
@@ -388,6 +424,7 @@ def _metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings
                            "context_dim": demos.context_dim, "align": args.align},
         "context": None if context is None else context.tolist(),
         "obstacles": obstacles.count,
+        "device": args.device,
         "seeds": {"count": args.seeds, "scale_rad": args.seed_scale, "random_seed": args.random_seed},
         "planner": {"method": cfg.method.value, "waypoints": int(traj.shape[1]), "iterations_budget": cfg.iterations,
                     "weights": dataclasses.asdict(cfg.weights), "gradient": cfg.gradient.value},

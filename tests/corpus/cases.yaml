@@ -87,6 +87,7 @@ cases:
   config_bad_method: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/demos_ok.npz --config {corpus}/config_bad_method.yaml', "Method: unknown value 'rrt'"]
   flag_waypoints: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/demos_ok.npz --waypoints 2', "--waypoints: expected at least 3, got 2"]
   flag_seeds: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/demos_ok.npz --seeds 0', "--seeds: expected at least 1, got 0"]
+  flag_bad_device: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/demos_ok.npz --device quantum', "--device: 'quantum' is not a torch device"]
   flag_missing_robot: ['plan --quiet --out {out} --demos {corpus}/demos_ok.npz', "the following arguments are required: --robot"]
   flag_fixed_joint_format: ['plan --quiet --out {out} --robot {corpus}/two_link.urdf --fixed-joint j1 --demos {corpus}/demos_wrong_dof.npz', "expected JOINT=VALUE, got 'j1'"]
   flag_weights_nan: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/demos_ok.npz --weights 1 nan 1 0', "expected a finite number, got 'nan'"]
