@@ -287,3 +287,19 @@ def test_device_flag(tmp_path, capsys):
     assert run(["plan", *PLANAR, "--iterations", 10, "--out", cpu, "--quiet"], capsys)[0] == cli.EXIT_OK
     with np.load(out / "trajectory.npz") as a, np.load(cpu / "trajectory.npz") as b:
         np.testing.assert_allclose(a["q"], b["q"], atol=1e-9)
+
+
+@pytest.mark.slow
+def test_readme_panda_example(tmp_path, capsys):
+    """The README's worked Panda example, as printed there: exit 0, collision-free, 16.8 mm."""
+    D = tgo.data_path("panda_scenes")
+    out = tmp_path / "panda_mid"
+    config = Path(__file__).parents[1] / "conf" / "cli" / "panda.yaml"
+    code, stdout, stderr = run(["plan", "--robot", "panda", "--demos", tgo.data_path("panda_demos.npz"),
+                                "--context", 0.5, 0.02, 0.015, "--point-cloud", D / "mid_can.ply",
+                                "--point-cloud", D / "mid_obstacles.ply", "--config", config, "--smooth", 3,
+                                "--out", out, "--quiet"], capsys)
+    assert code == cli.EXIT_OK, stderr
+    assert "collision-free: min clearance 16.8 mm, 200 iterations" in stdout
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["obstacles"] == {"sphere": 290}
