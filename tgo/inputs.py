@@ -297,6 +297,9 @@ def _read_demo_csv(path: Path, robot: Robot) -> tuple[np.ndarray, np.ndarray | N
     header = [h.strip() for h in rows[0]]
     if all(_is_number(h) for h in header):
         _fail(f"demonstration CSV: {path}: expected a header row (time, joint names...), got numbers {header[:4]}")
+    if len(header) == 1 and any(sep in header[0] for sep in ";\t|"):
+        sep = next(c for c in ";\t|" if c in header[0])
+        _fail(f"demonstration CSV: {path}: the columns are separated by {sep!r}; tgo reads comma-separated files")
     if len(set(header)) != len(header):
         _fail(f"demonstration CSV: {path}: repeated column names in the header {header}")
     body = rows[1:]
@@ -443,7 +446,8 @@ def _numbers(value, where: str, count: int | None = None, positive: bool = False
     if a.dtype == object or not np.isfinite(a).all():
         _fail(f"{where}: expected finite numbers, got {value!r}")
     if count is not None and a.shape != ((count,) if count > 0 else ()):
-        _fail(f"{where}: expected {count if count > 0 else 'one'} number{'s' if count != 0 else ''}, got {value!r}")
+        what = "a single number" if count == 0 else f"a list of {count} number{'s' if count != 1 else ''}"
+        _fail(f"{where}: expected {what}, got {value!r}")
     if positive and (a <= 0).any():
         _fail(f"{where}: expected positive values, got {value!r}")
     return a
