@@ -150,9 +150,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 # ====================================================================== plan
-_FIELD_TYPES = {"weights": "weights"}
-
-
 def planner_config(args) -> "PlannerConfig":
     """PlannerConfig from ``--config`` (YAML, every key checked against the dataclass fields and
     their types; nothing is evaluated) and the command-line flags, which take precedence."""
@@ -215,24 +212,19 @@ def _log(args, message: str) -> None:
         print(f"tgo: {message}", file=sys.stderr)
 
 
-def _endpoints(init, robot, start, goal):
-    """Replace the start and goal of ``init`` (1, N, D), blending the offsets linearly in time."""
-    import torch
-
+def _endpoints(mean_q, robot, start, goal):
+    """The conditional mean (1, N, D) shifted onto the given start and goal (either may be None),
+    the offsets blended linearly in time (:func:`tgo.multistart.demo_base`)."""
     from .inputs import InputError
+    from .multistart import demo_base
 
-    N = init.shape[1]
-    s = torch.linspace(0, 1, N, dtype=init.dtype)[None, :, None]
-    out = init.clone()
-    for name, value, w in (("start", start, 1 - s), ("goal", goal, s)):
-        if value is None:
-            continue
-        if len(value) != robot.dof:
-            raise InputError(f"{name}: expected {robot.dof} joint values for robot '{robot.name}' {robot.joint_names}, got {len(value)}")
-        q = torch.as_tensor(value, dtype=init.dtype)
-        end = 0 if name == "start" else -1
-        out = out + w * (q - init[0, end])
-    return out
+    ends = mean_q.clone()
+    for name, value, row in (("start", start, 0), ("goal", goal, -1)):
+        if value is not None:
+            if len(value) != robot.dof:
+                raise InputError(f"{name}: expected {robot.dof} joint values for robot '{robot.name}' {robot.joint_names}, got {len(value)}")
+            ends[0, row] = ends.new_tensor(value)
+    return demo_base(ends, mean_q)
 
 
 def cmd_plan(args) -> int:
@@ -280,8 +272,8 @@ def cmd_plan(args) -> int:
         print(f"tgo plan: warning: {message}", file=sys.stderr)
     _log(args, f"{demos.num_demos} demonstrations ({min(demos.lengths)}-{max(demos.lengths)} samples), obstacles "
                f"{obstacles.count or 'none'}")
+    lo, hi = robot.lower.numpy(), robot.upper.numpy()
     for q, name in zip(demos.trajectories, demos.names):
-        lo, hi = robot.lower.numpy(), robot.upper.numpy()
         if ((q < lo - 1e-6) | (q > hi + 1e-6)).any():
             j = int(np.flatnonzero(((q < lo - 1e-6) | (q > hi + 1e-6)).any(0))[0])
             message = (f"demonstration '{name}' leaves the limits of joint '{robot.joint_names[j]}' "
@@ -612,7 +604,7 @@ def _info_csv(path: Path) -> dict:
 
 
 def _info_cloud(path: Path) -> dict:
-    from .inputs import MM_SUSPICION_M, InputError
+    from .inputs import InputError, millimetre_warning
     from .pointcloud import load_point_cloud, voxel_spheres
 
     try:
@@ -621,11 +613,11 @@ def _info_cloud(path: Path) -> dict:
         raise InputError(f"point cloud: {path}: cannot read it ({type(exc).__name__}: {exc})") from None
     if len(pts) == 0:
         raise InputError(f"point cloud: {path}: the file holds no (finite) points")
-    far = float(np.abs(pts).max())
+    warning = millimetre_warning(pts, f"point cloud {path}", "use tgo plan --units mm")
     out = {"file": str(path), "kind": "point cloud", "points": int(len(pts)), "bounds": [pts.min(0).tolist(), pts.max(0).tolist()],
-           "voxel_spheres_at_2cm": int(len(voxel_spheres(pts, 0.02)[1])) if far <= MM_SUSPICION_M else None}
-    if far > MM_SUSPICION_M:
-        out["warning"] = f"reaches {far:.4g} from the origin: it looks like millimetres (use tgo plan --units mm)"
+           "voxel_spheres_at_2cm": None if warning else int(len(voxel_spheres(pts, 0.02)[1]))}
+    if warning:
+        out["warning"] = warning
     return out
 
 

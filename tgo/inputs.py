@@ -111,29 +111,16 @@ def _yaml(path: Path, what: str) -> Any:
 
 
 # ====================================================================== robots
-def _leaf_link(urdf: str) -> str | None:
-    """The child link of the last joint on the longest chain of the URDF (a default end effector)."""
-    root = ET.fromstring(urdf)
-    children: dict[str, list[str]] = {}
-    parents = set()
-    for j in root.findall("joint"):
-        p, c = j.find("parent"), j.find("child")
-        if p is None or c is None:
-            continue
-        children.setdefault(p.get("link"), []).append(c.get("link"))
-        parents.add(c.get("link"))
-    roots = [l.get("name") for l in root.findall("link") if l.get("name") not in parents]
-    if len(roots) != 1:
-        return None
-
-    def deepest(link: str) -> tuple[int, str]:
-        best = (0, link)
-        for c in children.get(link, []):
-            d, leaf = deepest(c)
-            best = max(best, (d + 1, leaf))
-        return best
-
-    return deepest(roots[0])[1]
+def _deepest_leaf(children: dict[str, list[str]], link: str) -> str:
+    """The last link of the longest chain below ``link`` (a default end effector)."""
+    depth, best, todo = {link: 0}, link, [link]
+    while todo:
+        here = todo.pop()
+        for c in children.get(here, []):
+            depth[c] = depth[here] + 1
+            best = c if depth[c] > depth[best] else best
+            todo.append(c)
+    return best
 
 
 def load_robot(
@@ -224,9 +211,7 @@ def load_robot(
         if name not in joint_names:
             _fail(f"robot URDF: {path}: --fixed-joint names an unknown joint '{name}', the URDF has {joint_names}")
     if end_effector is None:
-        end_effector = _leaf_link(urdf)
-        if end_effector is None:
-            _fail(f"robot URDF: {path}: cannot find a single root link; pass --ee-link")
+        end_effector = _deepest_leaf(children, roots[0])
     elif end_effector not in links:
         _fail(f"robot URDF: {path}: end-effector link '{end_effector}' is not in the URDF (links: {links})")
     bodies = "auto" if body_spheres is None else body_spheres
@@ -581,8 +566,13 @@ def _load_primitives(path: Path, P: int, units: str | None) -> tuple[list[Scene]
     return parts, labels, scale
 
 
-def _far(scene_or_points, robot_base: np.ndarray) -> float:
-    return float(np.abs(scene_or_points - robot_base).max()) if len(scene_or_points) else 0.0
+def millimetre_warning(points: np.ndarray, what: str, hint: str) -> str | None:
+    """A warning when coordinates said to be metres reach farther than MM_SUSPICION_M from the
+    origin (no manipulator reaches 20 m, a millimetre cloud of a table top does)."""
+    far = float(np.abs(points).max()) if points.size else 0.0
+    if far <= MM_SUSPICION_M:
+        return None
+    return f"{what} reach{'es' if what.startswith('point cloud') else ''} {far:.4g} m from the origin: it looks like millimetres; {hint}"
 
 
 def load_obstacles(
@@ -624,9 +614,8 @@ def load_obstacles(
         if len(pts) == 0:
             _fail(f"point cloud: {p}: the file holds no (finite) points")
         pts = pts * UNITS[units]
-        if units == "m" and _far(pts, 0.0) > MM_SUSPICION_M:
-            warnings.append(f"point cloud {p} reaches {_far(pts, 0.0):.4g} m from the origin: it looks like millimetres; "
-                            "pass --units mm if it is")
+        if units == "m" and (w := millimetre_warning(pts, f"point cloud {p}", "pass --units mm if it is")):
+            warnings.append(w)
         pts = pts[:, list(robot.task_axes)]
         centers, radii = voxel_spheres(pts, voxel)
         if len(radii) > MANY_SPHERES:
@@ -637,11 +626,9 @@ def load_obstacles(
         clouds.append(pts)
     for p in map(Path, primitives):
         sc, lb, scale = _load_primitives(p, P, None if units == "m" else units)
-        for s in sc:
-            far = max((float(t.abs().max()) for t in (prm["centers"] for prm in s.primitives.values()) if t.numel()), default=0.0)
-            if scale == 1.0 and far > MM_SUSPICION_M:
-                warnings.append(f"obstacles {p} reach {far:.4g} m from the origin: they look like millimetres; "
-                                "add 'units: mm' to the file if they are")
+        centres = np.concatenate([prm["centers"].reshape(-1, P).numpy() for sc_ in sc for prm in sc_.primitives.values()])
+        if scale == 1.0 and (w := millimetre_warning(centres, f"obstacles {p}", "add 'units: mm' to the file if they are")):
+            warnings.append(w)
         parts += sc
         add(lb)
     if not parts:

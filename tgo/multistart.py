@@ -34,7 +34,7 @@ from torch import Tensor
 from .planner import Planner, PlanResult, Weights
 from .scene import Scene
 
-__all__ = ["MultiStartResult", "plan_multistart", "multistart_initial", "smooth_perturbations", "MODES"]
+__all__ = ["MultiStartResult", "plan_multistart", "multistart_initial", "smooth_perturbations", "demo_base", "MODES"]
 
 MODES = ("perturb", "demos")
 
@@ -85,11 +85,11 @@ def smooth_perturbations(planner: Planner, base: Tensor, seeds: int, scale=0.3, 
     return delta
 
 
-def _demo_base(init: Tensor, guide) -> Tensor:
-    """guide.mean_q (batch 1 or B) with a linear correction so rows 0 and N−1 are init's."""
-    if guide is None:
-        raise ValueError("multistart: mode 'demos' needs a guide distribution, got None")
-    mean_q = guide.mean_q.to(init)
+def demo_base(init: Tensor, mean_q: Tensor) -> Tensor:
+    """``mean_q`` (batch 1 or B, e.g. a guide's conditional mean) with a linear correction
+    (1 − s)·(init₀ − mean₀) + s·(init_N − mean_N) over normalized time s, so rows 0 and N−1 are
+    exactly ``init``'s (B, N, D)."""
+    mean_q = mean_q.to(init)
     B, N, _ = init.shape
     if mean_q.shape[1:] != init.shape[1:] or mean_q.shape[0] not in (1, B):
         raise ValueError(f"multistart: expected guide.mean_q of shape (1 or {B}, {N}, {init.shape[2]}), got {tuple(mean_q.shape)}")
@@ -123,7 +123,9 @@ def multistart_initial(planner: Planner, init: Tensor, guide=None, seeds: int = 
     S = int(seeds)
     if S < 1:
         raise ValueError(f"multistart: expected seeds >= 1, got {seeds}")
-    base = init if mode == "perturb" else _demo_base(init, guide)
+    if mode == "demos" and guide is None:
+        raise ValueError("multistart: mode 'demos' needs a guide distribution, got None")
+    base = init if mode == "perturb" else demo_base(init, guide.mean_q)
     B, N, D = base.shape
     delta = smooth_perturbations(planner, base, S, scale, guide, generator)
     starts = base[:, None] + delta  # (B, S, N, D)
