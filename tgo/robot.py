@@ -551,20 +551,31 @@ class KinematicState:
 
     def vjp(self, point_grads: Tensor) -> Tensor:
         """Σ_k J_kᵀ g_k for task-space gradients ``point_grads`` (..., K, P) -> (..., D),
-        without forming the Jacobians."""
+        without forming the Jacobians.
+
+        For a revolute joint j with world axis z_j through o_j, J_kᵀ g_k summed over the points
+        it moves is z_j · (Σ_k p_k × g_k − o_j × Σ_k g_k); for a prismatic one z_j · Σ_k g_k.
+        The six per-point sums [g_k, p_k × g_k] are stacked as (Bf, 6, K) and contracted with the
+        (K, D) point-joint mask in one GEMM."""
         r = self.robot._consts(self.points_world)
-        Bf = self.points_world.shape[1]
-        g = point_grads.reshape(Bf, -1, point_grads.shape[-1])  # (Bf, K, P)
-        g3 = g.new_zeros(Bf, g.shape[1], 3)
-        g3[..., r["task_axes"]] = g
-        g3 = g3.transpose(0, 1)  # (K, Bf, 3)
-        mask = r["point_mask"].transpose(0, 1)  # (D, K)
-        p = self.points_world
-        sum_g = torch.einsum("dk,kbi->dbi", mask, g3)  # (D, Bf, 3)
-        sum_pxg = torch.einsum("dk,kbi->dbi", mask, torch.linalg.cross(p, g3, dim=-1))
-        rev = (self.joint_axes * (sum_pxg - torch.linalg.cross(self.joint_origins, sum_g, dim=-1))).sum(-1)
-        pris = (self.joint_axes * sum_g).sum(-1)
-        out = torch.where(r["is_revolute"][:, None], rev, pris).transpose(0, 1)  # (Bf, D)
+        Bf, K = self.points_world.shape[1], self.points_world.shape[0]
+        g = point_grads.reshape(Bf, K, point_grads.shape[-1])  # (Bf, K, P)
+        if g.shape[-1] == 3 and self.robot.task_axes == (0, 1, 2):
+            p = self.positions.reshape(Bf, K, 3)  # the world points, (Bf, K, 3)
+        else:
+            g3 = g.new_zeros(Bf, K, 3)
+            g3[..., r["task_axes"]] = g
+            g, p = g3, self.points_world.transpose(0, 1)
+        gx, gy, gz = g.unbind(-1)
+        px, py, pz = p.unbind(-1)
+        six = torch.stack([gx, gy, gz, py * gz - pz * gy, pz * gx - px * gz, px * gy - py * gx], 1)  # (Bf, 6, K)
+        sums = (six.reshape(Bf * 6, K) @ r["point_mask"]).reshape(Bf, 6, -1)  # (Bf, 6, D)
+        sum_g, sum_pxg = sums[:, :3], sums[:, 3:]
+        z = self.joint_axes.permute(1, 2, 0)  # (Bf, 3, D)
+        o = self.joint_origins.permute(1, 2, 0)
+        pris = (z * sum_g).sum(1)  # (Bf, D)
+        rev = (z * (sum_pxg - torch.linalg.cross(o, sum_g, dim=1))).sum(1)
+        out = torch.where(r["is_revolute"], rev, pris)
         return out.reshape(*self.batch_shape, -1)
 
 
@@ -641,6 +652,23 @@ class Robot:
         self._cache: dict = {}
         ee_idx = chain.frame_to_idx[end_effector]
         self._skeleton_idx = torch.as_tensor(chain.parents_indices[ee_idx], dtype=torch.long).reshape(-1)
+        self._readout = self._readout_matrix()
+
+    def _readout_matrix(self) -> Tensor:
+        """(K + 2D, 4F) float64: the point positions, joint axes and joint origins as linear
+        combinations of the frames' pose columns (the tree's (F, 4, Bf, 3) layout), so one GEMM
+        reads all of them off one FK pass. Row k (a point on frame f with offset o):
+        [o, 1] at columns 4f..4f+3 (R o + t); row K + j (joint j moving frame f, axis a):
+        [a, 0] (R a); row K + D + j: [0, 0, 0, 1] (t)."""
+        K, D, F = len(self._point_frame_idx), self.dof, self._tree.num_frames
+        S = torch.zeros(K + 2 * D, 4 * F, dtype=torch.float64)
+        for k, f in enumerate(self._point_frame_idx.tolist()):
+            S[k, 4 * f : 4 * f + 3] = self._point_offsets[k]
+            S[k, 4 * f + 3] = 1.0
+        for j, f in enumerate(self._dof_frame_idx.tolist()):
+            S[K + j, 4 * f : 4 * f + 3] = self._axes[j]
+            S[K + D + j, 4 * f + 3] = 1.0
+        return S
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -763,6 +791,7 @@ class Robot:
                 upper=self.upper.to(like),
                 radii=self.body_radii.to(like),
                 skeleton_idx=self._skeleton_idx.to(**kw),
+                readout=self._readout.to(like),
             )
         return self._cache[key]
 
@@ -806,12 +835,11 @@ class Robot:
         c = self._consts(q)
         batch_shape = q.shape[:-1]
         qf = q.reshape(-1, self.dof)
-        R, t = self._tree.forward_rt(qf)  # (F, Bf, 3, 3), (F, Bf, 3)
-        kp, kd = c["point_frame_idx"], c["dof_frame_idx"]
-        pw = (R[kp] @ c["point_offsets"][:, None, :, None]).squeeze(-1) + t[kp]  # (K, Bf, 3)
-        z = (R[kd] @ c["axes"][:, None, :, None]).squeeze(-1)  # (D, Bf, 3)
-        o = t[kd]
-        pos = pw[..., c["task_axes"]].transpose(0, 1)  # (Bf, K, P)
+        W = self._tree.forward_columns(qf)  # (F, 4, Bf, 3) pose columns of every frame
+        Bf, K, D = qf.shape[0], c["point_frame_idx"].shape[0], self.dof
+        out = (c["readout"] @ W.reshape(-1, Bf * 3)).reshape(-1, Bf, 3)  # one GEMM, (K + 2D, Bf, 3)
+        pw, z, o = out[:K], out[K : K + D], out[K + D :]  # points, joint axes, joint origins
+        pos = (pw if self.task_axes == (0, 1, 2) else pw[..., c["task_axes"]]).transpose(0, 1)  # (Bf, K, P)
         return KinematicState(
             positions=pos.reshape(*batch_shape, *pos.shape[1:]),
             joint_axes=z,

@@ -33,6 +33,7 @@ __all__ = ["Scene", "SDF_FUNCTIONS", "FAR"]
 
 FAR = 1.0e6  # distance reported where a scene has no obstacle (m); finite so costs never see inf
 CHUNK_ELEMENTS = 1 << 22  # B·Q·K distances evaluated at once by the SDFs of large primitive sets
+SEARCH_ELEMENTS = 1 << 24  # float32 distances per chunk of the nearest-sphere search (64 MB)
 EXACT_SPHERES = 8  # up to this many spheres the sphere SDF compares exact distances directly (faster for few)
 
 
@@ -100,20 +101,23 @@ def _sphere_sdf_large(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor
     low = torch.float32 if points.dtype == torch.float64 else points.dtype
     c32, r32 = centers.to(low), radii.to(low)[:, :, None]
     all_valid = bool(valid.all())
-    step = max(1, CHUNK_ELEMENTS // max(B * K, 1))
+    step = max(1, SEARCH_ELEMENTS // max(B * K, 1))
+    p32 = points.to(low)
     ks = []
     for i in range(0, Q, step):
-        dk = torch.cdist(c32, points[:, i : i + step].to(low)).sub_(r32)  # (B, K, q): reducing over
-        if not all_valid:                                                   # dim 1 is ~2x faster on CPU
+        dk = torch.cdist(c32, p32[:, i : i + step]).sub_(r32)  # (B, K, q): reducing over
+        if not all_valid:                                      # dim 1 is ~2x faster on CPU
             dk.masked_fill_(~valid[:, :, None], float("inf"))
         ks.append(dk.min(1).indices)
-    near = _gather(params, torch.cat(ks, 1))
+    k = ks[0] if len(ks) == 1 else torch.cat(ks, 1)
+    near = _gather({n: params[n] for n in (("centers", "radii") if all_valid else ("centers", "radii", "valid"))}, k)
     diff = points - near["centers"]
     norm = torch.linalg.vector_norm(diff, dim=-1)
     d, grad = norm - near["radii"], diff / norm.clamp_min(1e-12)[..., None]
-    has = near["valid"]
-    d = torch.where(has, d, torch.full_like(d, FAR))
-    grad = torch.where(has[..., None], grad, torch.zeros_like(grad))
+    if not all_valid:
+        has = near["valid"]
+        d = torch.where(has, d, torch.full_like(d, FAR))
+        grad = torch.where(has[..., None], grad, torch.zeros_like(grad))
     return d, grad
 
 
@@ -429,15 +433,21 @@ class Scene:
         B = max(points.shape[0], self.batch_size)
         lead = points.shape[1:-1]
         flat = points.reshape(points.shape[0], -1, self.dim).expand(B, -1, -1)
-        d = flat.new_full(flat.shape[:2], FAR)
-        grad = torch.zeros_like(flat)
+        d = grad = None
         for kind, params in self.primitives.items():
             if params["valid"].shape[1] == 0:  # no primitive of this type (e.g. Scene.empty())
                 continue
             params = {n: t.to(device=flat.device, dtype=flat.dtype if t.is_floating_point() else t.dtype) for n, t in params.items()}
             params = {n: t.expand(B, *t.shape[1:]) for n, t in params.items()}
             dk, gk = SDF_FUNCTIONS[kind](flat, params)
+            if d is None and bool((dk < FAR).all()):  # the first kind seen: no comparison needed
+                d, grad = dk, gk
+                continue
+            if d is None:
+                d, grad = flat.new_full(flat.shape[:2], FAR), torch.zeros_like(flat)
             closer = dk < d
             d = torch.where(closer, dk, d)
             grad = torch.where(closer[..., None], gk, grad)
+        if d is None:
+            d, grad = flat.new_full(flat.shape[:2], FAR), torch.zeros_like(flat)
         return d.reshape(B, *lead), grad.reshape(B, *lead, self.dim)
