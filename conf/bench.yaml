@@ -30,6 +30,8 @@ step_size: 1.0e-3
 max_backtracks: 20
 subsamples: 1
 gradient: exact
+trials_per_round: 2         # single_plan: line-search step sizes per call (the same plan, fewer calls)
+batched_trials_per_round: 1 # batched, pk_ratio, kernel_overhead, memory: large batches are compute-bound
 
 bookshelf: null          # MotionBenchMaker YAML; null = tgo/data/motionbenchmaker/bookshelf_small_panda.yaml
 bookshelf_planner:

@@ -46,6 +46,7 @@ optimizer:
   check_resolution: 10
   gradient: analytic
   limit_iterations: 10
+  trials_per_round: 1
 
 tgo:
   margin_scale: 1.0

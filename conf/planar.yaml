@@ -35,6 +35,7 @@ optimizer:
   check_resolution: 10   # dense collision check: samples per segment
   gradient: analytic     # analytic (eq. 17) | exact (gradient of the discretized cost) | autograd
   limit_iterations: 10
+  trials_per_round: 1    # line-search step sizes evaluated per call (same plan; 2 is faster for single plans)
 
 tgo:
   margin_scale: 1.0      # ε of eq. 16

@@ -181,3 +181,21 @@ def test_plan_in_an_empty_scene():
     res = tgo.Planner(robot, tgo.PlannerConfig(method="chomp", iterations=5)).plan(init, tgo.Scene.empty(2))
     assert res.collision_free.all() and (res.min_clearance > 1e3).all()
     assert torch.isfinite(res.trajectory).all()
+
+
+@pytest.mark.parametrize("method", ["tgo", "chomp"])
+@pytest.mark.parametrize("trials", [2, 3, 5])
+def test_trials_per_round_plan_exactly_as_one_at_a_time(setup, method, trials):
+    """Evaluating several step sizes of the line search in one call changes nothing but the
+    speed: same trajectories, cost histories, iteration counts and stops. With tolerance 0 the
+    problems run until their line search fails, and 7 backtracks are not a multiple of 2, 3 or 5,
+    so the last, shorter round is exercised too."""
+    robot, guide = setup
+    scenes = tgo.Scene.stack([obstacle_on_mean(guide, p) for p in (0.2, 0.45, 0.8)])
+    init = guide.mean_q.expand(3, -1, -1)
+    kw = dict(iterations=150, tolerance=0.0, max_backtracks=7, step_size=4.0, max_step_size=8.0)
+    ref = tgo.Planner(robot, config(method, **kw)).plan(init, scenes, guide)
+    got = tgo.Planner(robot, config(method, trials_per_round=trials, **kw)).plan(init, scenes, guide)
+    assert bool(ref.converged.any()) and bool((ref.iterations < 150).any())  # some line search failed
+    for name in ("trajectory", "cost", "iterations", "converged", "backed_off", "collision_free"):
+        assert torch.equal(getattr(got, name), getattr(ref, name)), name

@@ -326,3 +326,35 @@ def test_callback_sees_backed_off_problems_stop(robot):
     assert res.backed_off.tolist() == [True, False, False]
     stopped = next(i for i, a in calls if not a[0])
     assert stopped == int(res.iterations[0]) + 1
+
+
+@pytest.mark.parametrize("trials", [2, 3])
+def test_trials_after_the_taken_one_do_not_count(robot, trials):
+    """With several step sizes per line-search round, the ones after the first that passes count
+    as never tried: a NaN there must not flag the problem or change its plan. The poison is a
+    band of small deviations from the initial trajectory, which in one iteration only the trial
+    steps smaller than the taken one reach (the one-at-a-time search never evaluates them)."""
+    init, scenes = problems(robot, B=3)
+    scene = tgo.Scene.stack(scenes)
+    clean = tgo.Planner(robot, config("chomp", iterations=1)).plan(init, scene, record=True)
+    first = max_deviation(clean.trajectory, init)  # deviation after the accepted step
+    assert (first > 0).all()
+
+    class Band(Poisoned):
+        def evaluate(self, traj, terms, weights, grad=True):
+            C, vals, g = tgo.Planner.evaluate(self, traj, terms, weights, grad)
+            k = (traj[:, None, 0] == self.starts[None]).all(-1).long().argmax(1)  # problem of each row
+            dev = max_deviation(traj, self.init[k])
+            bad = (dev > 0) & (dev < 0.75 * first[k])
+            self.poisoned += int(bad.sum())
+            return torch.where(bad, torch.full_like(C, NAN), C), vals, g
+
+    sequential = Band(robot, config("chomp", iterations=1), init[:, 0], init)
+    ref = sequential.plan(init, scene, record=True)
+    batched = Band(robot, config("chomp", iterations=1, trials_per_round=trials), init[:, 0], init)
+    res = batched.plan(init, scene, record=True)
+    assert sequential.poisoned == 0 and batched.poisoned > 0  # only the batched search saw the band
+    assert not bool(res.backed_off.any())
+    assert torch.equal(res.trajectory, clean.trajectory) and torch.equal(res.cost, clean.cost)
+    assert torch.equal(ref.trajectory, clean.trajectory)
+    assert_safe(res)

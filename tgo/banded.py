@@ -108,34 +108,47 @@ def banded_matvec(band: Tensor, x: Tensor) -> Tensor:
     return y.squeeze(-1) if vector else y
 
 
-def _scan_solve(d: Tensor, a: Tensor, b: Tensor) -> Tensor:
-    """Solve d_i z_i + sum_{k=1..p} a[k-1, i] z_{i-k} = b_i (z_{<0} = 0) by a doubling prefix scan.
-
-    d (..., n), a (..., p, n), b (..., n, R) -> z (..., n, R).  State s_i = [z_i, ..., z_{i-p+1}],
-    s_i = M_i s_{i-1} + c_i with M_i the companion matrix of -a[:, i] / d_i.
-    """
+def _scan_operators(d: Tensor, a: Tensor) -> list[tuple[int, Tensor]]:
+    """The products of the doubling prefix scan of :func:`_scan_solve`, which depend on the
+    matrix only: [(k, Mt_k)] for the shifts k = 1, 2, 4, ... < n, Mt_k (n-k, ..., p, p)
+    (the sequence dim leads). Computed once per factor, reused by every solve."""
     p, n = a.shape[-2:]
-    R = b.shape[-1]
-    batch = torch.broadcast_shapes(d.shape[:-1], b.shape[:-2])
-    lead = (1,) * (len(batch) + 1 - d.dim())  # align the batch dims of d, a with b's once n is moved first
-    d, a = d.reshape(*lead, *d.shape), a.reshape(*lead, *a.shape)
-    c0 = (b / d[..., :, None]).movedim(-2, 0)  # (n, ..., R); the sequence dim leads so its slices are contiguous
-    if p == 0:
-        return c0.expand(n, *batch, R).movedim(0, -2).contiguous()
-    Q = c0.new_zeros(n, *batch, p, R)  # (n, ..., p, R): partial sums, Q_i = s_i once complete
-    Q[..., 0, :] = c0
     M = d.new_zeros(n, *d.shape[:-1], p, p)  # (n, ..., p, p)
     M[..., 0, :] = -(a / d[..., None, :]).movedim(-1, 0)
     M[..., 1:, :-1] = torch.eye(p - 1, dtype=d.dtype, device=d.device)
     mm = torch.mul if p == 1 else torch.matmul  # 1x1 matrices: plain (broadcast) product is faster
     # Hillis–Steele: after the step with shift k, elements i < 2k are complete, so only the tail
     # M[i >= k] is kept (Mt[j] = M[k + j]) and only Q[i >= k] is updated.
-    Mt, k = M[1:], 1  # (n-k, ..., p, p)
+    ops, Mt, k = [], M[1:], 1  # (n-k, ..., p, p)
     while k < n:
-        Q[k:] += mm(Mt, Q[:-k])  # (n-k, ..., p, R)
+        ops.append((k, Mt))
         if 2 * k < n:
             Mt = mm(Mt[k:], Mt[: n - 2 * k])  # (n-2k, ..., p, p): indices >= 2k
         k *= 2
+    return ops
+
+
+def _scan_solve(d: Tensor, a: Tensor, b: Tensor, ops: list[tuple[int, Tensor]] | None = None) -> Tensor:
+    """Solve d_i z_i + sum_{k=1..p} a[k-1, i] z_{i-k} = b_i (z_{<0} = 0) by a doubling prefix scan.
+
+    d (..., n), a (..., p, n), b (..., n, R) -> z (..., n, R).  State s_i = [z_i, ..., z_{i-p+1}],
+    s_i = M_i s_{i-1} + c_i with M_i the companion matrix of -a[:, i] / d_i. ``ops`` are the
+    matrix's :func:`_scan_operators` (computed here when not given).
+    """
+    p, n = a.shape[-2:]
+    R = b.shape[-1]
+    batch = torch.broadcast_shapes(d.shape[:-1], b.shape[:-2])
+    lead = (1,) * (len(batch) + 1 - d.dim())  # align the batch dims of d, a with b's once n is moved first
+    c0 = (b / d.reshape(*lead, *d.shape)[..., :, None]).movedim(-2, 0)  # (n, ..., R); the sequence dim leads so its slices are contiguous
+    if p == 0:
+        return c0.expand(n, *batch, R).movedim(0, -2).contiguous()
+    if ops is None:
+        ops = _scan_operators(d, a)
+    Q = c0.new_zeros(n, *batch, p, R)  # (n, ..., p, R): partial sums, Q_i = s_i once complete
+    Q[..., 0, :] = c0
+    mm = torch.mul if p == 1 else torch.matmul
+    for k, Mt in ops:
+        Q[k:] += mm(Mt.reshape(Mt.shape[0], *lead, *Mt.shape[1:]), Q[:-k])  # (n-k, ..., p, R)
     return Q[..., 0, :].movedim(0, -2).contiguous()  # (..., n, R)
 
 
@@ -189,6 +202,8 @@ class BandedCholesky:
         for k in range(1, min(p, n - 1) + 1):
             U[..., k - 1, : n - k] = L[..., k, k:]
         self._bwd = (L[..., 0, :].flip(-1), U.flip(-1))
+        # dtype -> scan operators of the forward and backward solves (built here for L's dtype)
+        self._ops: dict = {L.dtype: (_scan_operators(*self._fwd), _scan_operators(*self._bwd))} if p > 0 else {}
 
     @classmethod
     def factor(cls, band: Tensor) -> "BandedCholesky":
@@ -200,6 +215,8 @@ class BandedCholesky:
         out.L, out.p, out.n = self.L[idx], self.p, self.n
         out._fwd = tuple(t[idx] for t in self._fwd)
         out._bwd = tuple(t[idx] for t in self._bwd)
+        # the scan products of the chosen elements: their first batch dim follows the sequence dim
+        out._ops = {dt: tuple([(k, M[:, idx]) for k, M in ops] for ops in pair) for dt, pair in self._ops.items()}
         return out
 
     def _solve(self, b: Tensor, method) -> Tensor:
@@ -208,12 +225,20 @@ class BandedCholesky:
         b = b.to(dtype)
         fwd = tuple(t.to(dtype) for t in self._fwd)
         bwd = tuple(t.to(dtype) for t in self._bwd)
-        y = method(*fwd, b)  # L y = b, (..., n, R)
-        x = method(*bwd, y.flip(-2)).flip(-2)  # Lᵀ x = y
+        if method is _scan_solve and self.p > 0:
+            if dtype not in self._ops:
+                self._ops[dtype] = (_scan_operators(*fwd), _scan_operators(*bwd))
+            ops_f, ops_b = self._ops[dtype]
+            y = _scan_solve(*fwd, b, ops_f)  # L y = b, (..., n, R)
+            x = _scan_solve(*bwd, y.flip(-2), ops_b).flip(-2)  # Lᵀ x = y
+        else:
+            y = method(*fwd, b)
+            x = method(*bwd, y.flip(-2)).flip(-2)
         return x.squeeze(-1) if vector else x
 
     def solve(self, b: Tensor) -> Tensor:
-        """Solve A x = b, b (..., n, R) or (..., n); parallel prefix scans, no Python loop over n."""
+        """Solve A x = b, b (..., n, R) or (..., n); parallel prefix scans, no Python loop over n.
+        The scan's matrix products are computed by the first solve and kept for later ones."""
         return self._solve(b, _scan_solve)
 
     def solve_sequential(self, b: Tensor) -> Tensor:

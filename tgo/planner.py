@@ -116,7 +116,11 @@ class PlannerConfig:
     W/k_w1 from below, so W never underflows; step_size: initial η of eq. 30, adapted per
     problem by a backtracking (Armijo) line search along the covariant direction;
     subsamples: obstacle-cost samples per segment; check_resolution: samples per segment of
-    the dense collision check; limit_iterations: covariant joint-limit corrections per step."""
+    the dense collision check; limit_iterations: covariant joint-limit corrections per step;
+    trials_per_round: step sizes of the line search evaluated together in one batched call
+    (η, η·backtrack, ...); the first one that passes the Armijo test is taken, exactly as the
+    one-at-a-time search would, so only the speed changes (2 suits small batches, where a call
+    costs about the same for one row or two; 1 suits large batches)."""
 
     method: str = "tgo"
     weights: Weights = dataclasses.field(default_factory=Weights)
@@ -140,6 +144,7 @@ class PlannerConfig:
     check_resolution: int = 10
     gradient: str = "analytic"
     limit_iterations: int = 10
+    trials_per_round: int = 1
 
     def __post_init__(self):
         self.method = Method.resolve(self.method)
@@ -160,7 +165,7 @@ class PlannerConfig:
             raise ValueError(f"planner config: expected 0 < metric_floor <= 1, got {self.metric_floor}")
         if not 0 < self.backtrack < 1:
             raise ValueError(f"planner config: expected 0 < backtrack < 1, got {self.backtrack}")
-        for name in ("iterations", "subsamples", "check_resolution", "max_backtracks"):
+        for name in ("iterations", "subsamples", "check_resolution", "max_backtracks", "trials_per_round"):
             if int(getattr(self, name)) < (0 if name == "iterations" else 1):
                 raise ValueError(f"planner config: expected {name} >= 1, got {getattr(self, name)}")
 
@@ -252,8 +257,14 @@ class Problem:
     weights: Tensor
 
     def take(self, idx: Tensor) -> "Problem":
+        """The problems ``idx``: distinct and ascending, so that all of them means all of them
+        in order (use :meth:`rows` for indices that repeat)."""
         if idx.numel() == self.weights.shape[0]:
             return self
+        return self.rows(idx)
+
+    def rows(self, idx: Tensor) -> "Problem":
+        """The problems ``idx`` in that order, repeats allowed."""
         return Problem([t.take(idx) if t is not None else None for t in self.terms], self.chol.take(idx), self.weights[idx])
 
 
@@ -409,7 +420,11 @@ class Planner:
         """One covariant step with a backtracking line search for a batch of problems.
         Returns the new (traj, C, vals, g), which problems stepped, which are done, the
         accepted (or last tried) step sizes, and which problems met a non-finite trial cost
-        (those trials are rejected like any other failed Armijo test: the step is halved)."""
+        (those trials are rejected like any other failed Armijo test: the step is halved).
+
+        Each round evaluates ``trials_per_round`` consecutive step sizes of every problem still
+        searching in one call; a problem takes the first (largest) that passes, and the trials
+        after it count as never tried (they neither flag ``nonfinite`` nor change anything)."""
         cfg = self.config
         d = problem.chol.solve(g[:, 1:-1])  # (b, n, D)
         slope = (g[:, 1:-1] * d).sum((1, 2))  # (b,) ≥ 0 since M is SPD
@@ -417,23 +432,35 @@ class Planner:
         nonfinite = torch.zeros_like(pending)
         new = [traj, C, vals, g]
         trial = eta.clone()
-        for _ in range(cfg.max_backtracks):
+        tried = 0
+        while tried < cfg.max_backtracks:
+            L = min(cfg.trials_per_round, cfg.max_backtracks - tried)
+            tried += L
             p = pending.nonzero().squeeze(1)  # evaluate only the problems still searching
-            sub = problem.take(p)
-            cand = traj[p].clone()
-            cand[:, 1:-1] = cand[:, 1:-1] - trial[p, None, None] * d[p]
+            steps = [trial[p]]
+            for _ in range(L - 1):  # η, η·backtrack, ... by repeated products, as one trial at a time
+                steps.append(steps[-1] * cfg.backtrack)
+            steps = torch.stack(steps, 1)  # (n, L)
+            rows = p.repeat_interleave(L) if L > 1 else p  # problem-major: (p0, j0), (p0, j1), ...
+            sub = problem.take(p) if L == 1 else problem.rows(rows)
+            cand = traj[rows].clone()
+            cand[:, 1:-1] = cand[:, 1:-1] - steps.reshape(-1)[:, None, None] * d[rows]
             cand = self._project_limits(cand, sub.chol)
             Cc, vc, gc = self.evaluate(cand, sub.terms, sub.weights)
-            finite = torch.isfinite(Cc) & torch.isfinite(gc).flatten(1).all(1)
-            nonfinite = nonfinite.index_put((p,), nonfinite[p] | ~finite)
-            ok = finite & (Cc <= C[p] - cfg.armijo * trial[p] * slope[p])
-            acc = p[ok]
+            finite = (torch.isfinite(Cc) & torch.isfinite(gc).flatten(1).all(1)).reshape(-1, L)
+            ok = finite & (Cc.reshape(-1, L) <= (C[p, None] - cfg.armijo * steps * slope[p, None]))
+            first = torch.where(ok.any(1), ok.long().argmax(1), L)  # (n,) first passing trial, L if none
+            seen = torch.arange(L, device=first.device)[None] < first[:, None]  # trials before the taken one
+            nonfinite = nonfinite.index_put((p,), nonfinite[p] | (seen & ~finite).any(1))
+            won = first < L
+            acc, pick = p[won], (torch.arange(p.numel(), device=p.device) * L + first)[won]
             for k, value in enumerate((cand, Cc, vc, gc)):
-                new[k] = new[k].index_put((acc,), value[ok])
+                new[k] = new[k].index_put((acc,), value[pick])
+            trial = trial.index_put((p,), torch.where(won, steps.gather(1, first.clamp_max(L - 1)[:, None]).squeeze(1),
+                                                      steps[:, -1] * cfg.backtrack))
             pending = pending.index_put((acc,), torch.zeros_like(acc, dtype=torch.bool))
             if not bool(pending.any()):
                 break
-            trial = torch.where(pending, trial * cfg.backtrack, trial)
         stepped = ~pending
         rel = (C - new[1]) / C.abs().clamp_min(1e-12)
         done = pending | (rel < cfg.tolerance)

@@ -162,11 +162,11 @@ def panda_problems(robot: Robot, B: int, N: int, num_obstacles: int, seed: int =
     return init.to(dtype=dtype, device=device), scene
 
 
-def _planner(cfg, robot: Robot, iterations: int | None = None) -> Planner:
+def _planner(cfg, robot: Robot, iterations: int | None = None, trials: int | None = None) -> Planner:
     return Planner(robot, PlannerConfig(
         method=cfg.method, weights=Weights(*cfg.weights), iterations=int(iterations or cfg.iterations), tolerance=0.0,
         step_size=cfg.step_size, max_backtracks=cfg.max_backtracks, subsamples=cfg.subsamples,
-        gradient=cfg.gradient,
+        gradient=cfg.gradient, trials_per_round=int(trials or cfg.get("batched_trials_per_round", 1)),
     ))
 
 
@@ -301,7 +301,7 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
     pk_batch = int(cfg.quick_pk_batch if quick else cfg.pk_batch)
     robot = Robot.builtin("panda")
     robot.compile_kinematics = bool(cfg.compile)
-    planner = _planner(cfg, robot)
+    planner = _planner(cfg, robot, trials=int(cfg.trials_per_round))
     out: dict = {"settings": {**_plain(cfg), "torch": torch.__version__, "body_spheres": robot.num_body_points,
                               "device_name": torch.cuda.get_device_name() if torch.device(device).type == "cuda" else "cpu"}}
     t0 = time.perf_counter()
@@ -309,6 +309,10 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
     progress("single_plan")
     init, scene = panda_problems(robot, 1, cfg.waypoints, cfg.obstacles, dtype=dtype, device=device)
     out["single_plan"] = _plan_timing(planner, init, scene, max(repeats, 3 if quick else 10), device)
+    out["single_plan"]["trials_per_round"] = int(cfg.trials_per_round)
+    if int(cfg.trials_per_round) != 1:  # the same plan with one line-search trial per call
+        seq = _plan_timing(_planner(cfg, robot, trials=1), init, scene, max(repeats, 3 if quick else 10), device)
+        out["single_plan"]["one_trial_per_call_median_ms"] = seq["median_ms"]
 
     progress("batched")
     out["batched"] = {}
@@ -430,8 +434,10 @@ def bookshelf(cfg, robot: Robot, dtype, device, quick: bool) -> dict:
 
 def summary(result: dict) -> str:
     """A few lines with the headline numbers of a :func:`run` result."""
-    lines = [f"single plan: {result['single_plan']['median_ms']:.1f} ms median "
-             f"({result['single_plan']['ms_per_iteration']:.2f} ms/iteration)"]
+    sp = result["single_plan"]
+    lines = [f"single plan: {sp['median_ms']:.1f} ms median ({sp['ms_per_iteration']:.2f} ms/iteration, "
+             f"{sp.get('trials_per_round', 1)} line-search trials per call"
+             + (f"; {sp['one_trial_per_call_median_ms']:.1f} ms with 1)" if "one_trial_per_call_median_ms" in sp else ")")]
     for k, v in result["batched"].items():
         lines.append(f"batched {k}: {v['waypoint_iters_per_s']:.0f} waypoint-iterations/s ({v['median_ms']:.0f} ms)")
     p = result["pk_ratio"]

@@ -103,6 +103,7 @@ class OptimizerConfig:
     check_resolution: int = 10
     gradient: GradientName = GradientName.analytic
     limit_iterations: int = 10
+    trials_per_round: int = 1
 
 
 @dataclasses.dataclass
