@@ -196,30 +196,18 @@ def local_collision_cost(d: Tensor, margin: Tensor) -> tuple[Tensor, Tensor]:
     """Eq. 16 with its third case corrected to be continuous (as in CHOMP):
 
     c = 0 for d > m;  (d − m)²/(2m) for 0 < d ≤ m;  −d + m/2 for d ≤ 0.
-    Returns c and dc/dd."""
+    Returns c and dc/dd.
+
+    Computed branch-free: with e = clamp(d, 0, m) − m (−m inside, 0 beyond the margin),
+    c = e²/(2m) − min(d, 0) and dc/dd = e/m, which are the three cases above."""
     m = margin
-    inside = d <= 0
-    near = (d > 0) & (d <= m)
-    c = torch.where(inside, -d + 0.5 * m, torch.where(near, (d - m).pow(2) / (2 * m), torch.zeros_like(d)))
-    dc = torch.where(inside, -torch.ones_like(d), torch.where(near, (d - m) / m, torch.zeros_like(d)))
+    e = torch.minimum(d.clamp_min(0), m) - m
+    dc = e / m
+    c = 0.5 * e * dc - d.clamp_max(0)
     return c, dc
 
 
 OBSTACLE_GRADIENTS = ("functional", "exact")
-
-
-def _velocity_adjoint(w: Tensor, h: float) -> Tensor:
-    """Adjoint of the velocity stencil of :class:`ObstacleCost` along dim 1 (central differences
-    inside, one-sided at the ends): Σ_j w_j·∂v_j/∂x_k for every sample k. (B, Nf, ...) -> same."""
-    out = torch.zeros(max(w.shape[0], 1), *w.shape[1:], dtype=w.dtype, device=w.device)
-    mid = w[:, 1:-1] / (2 * h)
-    out[:, 2:] += mid
-    out[:, :-2] -= mid
-    out[:, 1] += w[:, 0] / h
-    out[:, 0] -= w[:, 0] / h
-    out[:, -1] += w[:, -1] / h
-    out[:, -2] -= w[:, -1] / h
-    return out
 
 
 class ObstacleCost(CostTerm):
@@ -273,14 +261,12 @@ class ObstacleCost(CostTerm):
         vel[:, 1:-1] = (x[:, 2:] - x[:, :-2]) / (2 * h)
         vel[:, 0] = (x[:, 1] - x[:, 0]) / h
         vel[:, -1] = (x[:, -1] - x[:, -2]) / h
-        speed = torch.sqrt(vel.pow(2).sum(-1) + SPEED_EPS**2)  # (B, Nf, U)
+        speed = torch.hypot(torch.linalg.vector_norm(vel, dim=-1), vel.new_tensor(SPEED_EPS))  # (B, Nf, U)
         cost = 0.5 * (c * speed).sum((1, 2)) * h
         if not grad:
             return cost, None, None
         if self.gradient == "exact":
-            g = 0.5 * h * (dc[..., None] * sd_grad * speed[..., None] + _velocity_adjoint(c[..., None] * vel / speed[..., None], h))
-            pg = torch.cat([torch.zeros_like(g[:, :, :1]), g], 2)
-            return cost, pg.expand(max(B, g.shape[0]), *pg.shape[1:]), None
+            return cost, _exact_obstacle_gradient(x, sd_grad, c, dc, vel, speed, h), None
         acc = torch.zeros_like(x)
         acc[:, 1:-1] = (x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2]) / h**2
         vhat = vel / speed[..., None]
@@ -293,6 +279,26 @@ class ObstacleCost(CostTerm):
         g = 0.5 * h * speed[..., None] * (perp(grad_c) - c[..., None] * kappa)  # (B, Nf, U, P)
         pg = torch.cat([torch.zeros_like(g[:, :, :1]), g], 2)  # end effector gets no obstacle gradient here
         return cost, pg.expand(max(B, g.shape[0]), *pg.shape[1:]), None
+
+
+def _exact_obstacle_gradient(x, sd_grad, c, dc, vel, speed, h: float) -> Tensor:
+    """(B, Nf, K, P) point gradients (end effector 0) of ½h·Σ c(d)·‖v‖ over the body samples:
+    ½h·(c′·‖v‖·∇d + Dᵀ(c·v/‖v‖)), with Dᵀ the adjoint of :class:`ObstacleCost`'s velocity
+    stencil (central differences inside, one-sided at the ends: Σ_j w_j·∂v_j/∂x_k for every
+    sample k), accumulated in place into the body columns; h cancels in the adjoint
+    (½h/(2h) = ¼ inside, ½h/h = ½ at the ends)."""
+    B, Nf, U, P = max(x.shape[0], sd_grad.shape[0]), *x.shape[1:]
+    pg = x.new_zeros(B, Nf, U + 1, P)
+    body = pg[:, :, 1:]
+    body += (0.5 * h * dc * speed)[..., None] * sd_grad
+    w = (0.25 * c / speed)[..., None] * vel  # (B, Nf, U, P): ¼·c·v̂
+    body[:, 2:] += w[:, 1:-1]
+    body[:, :-2] -= w[:, 1:-1]
+    body[:, 1] += 2 * w[:, 0]
+    body[:, 0] -= 2 * w[:, 0]
+    body[:, -1] += 2 * w[:, -1]
+    body[:, -2] -= 2 * w[:, -1]
+    return pg
 
 
 def adjugate(A: Tensor) -> Tensor:

@@ -366,7 +366,7 @@ class Planner:
             q = traj.detach().requires_grad_(use_autograd)
             tk = TrajectoryKinematics.compute(self.robot if need_kin else None, q, self.config.subsamples)
             values = traj.new_zeros(traj.shape[0], 4)
-            pg = None
+            point_terms = []  # (λ (B,), task-space point gradients) of the terms that have them
             jg = torch.zeros_like(traj)
             autograd_total = 0.0
             for i, term in active:
@@ -381,8 +381,7 @@ class Planner:
                     if use_autograd:
                         autograd_total = autograd_total + (lam * c).sum()
                     if p is not None:
-                        contrib = lam[:, None, None, None] * p
-                        pg = contrib if pg is None else pg + contrib
+                        point_terms.append((lam, p))
                     if g is not None:
                         jg = jg + lam[:, None, None] * g
                 values[:, i] = c.detach()
@@ -392,8 +391,12 @@ class Planner:
         total = (values * weights).sum(1)
         if not grad:
             return total, values, None
-        g = jg if pg is None else jg + tk.joint_gradient(pg)
-        return total, values, _zero_ends(g)
+        if len(point_terms) == 1:  # Jᵀ(λp) = λ·Jᵀp: the weight goes on the (B, N, D) result
+            lam, p = point_terms[0]
+            jg = jg + lam[:, None, None] * tk.joint_gradient(p)
+        elif point_terms:
+            jg = jg + tk.joint_gradient(sum(lam[:, None, None, None] * p for lam, p in point_terms))
+        return total, values, _zero_ends(jg)
 
     def _project_limits(self, traj: Tensor, chol: BandedCholesky) -> Tensor:
         """CHOMP's covariant joint-limit correction: for every joint column, the violation
