@@ -401,3 +401,22 @@ def test_planner_metric_matches_dense_within_1e10(B, n):
     idx = torch.tensor([0, B - 1])
     x_ref = dense_solve(banded_to_dense(band[idx]), b[idx])
     assert rel_err(x[idx], x_ref) < RTOL
+
+
+@pytest.mark.parametrize("p", [1, 3])
+def test_solves_in_other_dtypes_and_after_take_reuse_the_right_operators(p):
+    """The scans' products are kept per dtype and carried through take(): a float32 factor with
+    a float64 right-hand side solves in float64 (equal to the float64 factor's solve of the same
+    float32 matrix), and a taken sub-factor that already holds them solves like its parent."""
+    band, chol = problem("diagdom", p, 5, 40)
+    b = torch.randn(5, 40, 2, generator=make_gen("dtypes", p), dtype=DTYPE)
+    chol32 = BandedCholesky(band.float())
+    x32 = chol32.solve(b)  # promoted: float64 products built on first use
+    assert x32.dtype == torch.float64 and torch.float64 in chol32._ops
+    ref = BandedCholesky(band.float().double()).solve(b)
+    assert rel_err(x32, ref) < 1e-6  # the float32 factor's rounding only
+    idx = torch.tensor([4, 1])
+    sub = chol32.take(idx)
+    assert set(sub._ops) == {torch.float32, torch.float64}
+    assert torch.equal(sub.solve(b[idx]), x32[idx])
+    assert rel_err(chol.take(idx).solve(b[idx]), dense_solve(banded_to_dense(band[idx]), b[idx])) < RTOL

@@ -128,12 +128,32 @@ def _scan_operators(d: Tensor, a: Tensor) -> list[tuple[int, Tensor]]:
     return ops
 
 
-def _scan_solve(d: Tensor, a: Tensor, b: Tensor, ops: list[tuple[int, Tensor]] | None = None) -> Tensor:
+def _scan(Q: Tensor, ops: list[tuple[int, Tensor]], lead: tuple, reverse: bool = False) -> Tensor:
+    """The doubling scan in place on Q (n, ..., p, R) (initially the affine maps' constants):
+    prefix sums Q[k:] += Mt_k Q[:-k], or suffix sums Q[:-k] += Mt_k Q[k:] for ``reverse``
+    (operators from :func:`_reverse_operators`). ``lead`` aligns the operators' batch dims."""
+    mm = torch.mul if Q.shape[-2] == 1 else torch.matmul  # 1x1 matrices: plain (broadcast) product is faster
+    for k, Mt in ops:
+        Mt = Mt.reshape(Mt.shape[0], *lead, *Mt.shape[1:])
+        if reverse:
+            Q[:-k] += mm(Mt, Q[k:])
+        else:
+            Q[k:] += mm(Mt, Q[:-k])  # (n-k, ..., p, R)
+    return Q
+
+
+def _reverse_operators(ops: list[tuple[int, Tensor]]) -> list[tuple[int, Tensor]]:
+    """Operators of a scan built on a reversed sequence, for the suffix scan on the sequence in
+    its own order: index i of the suffix step with shift k is index n-k-1-i of the prefix one."""
+    return [(k, M.flip(0)) for k, M in ops]
+
+
+def _scan_solve(d: Tensor, a: Tensor, b: Tensor) -> Tensor:
     """Solve d_i z_i + sum_{k=1..p} a[k-1, i] z_{i-k} = b_i (z_{<0} = 0) by a doubling prefix scan.
 
     d (..., n), a (..., p, n), b (..., n, R) -> z (..., n, R).  State s_i = [z_i, ..., z_{i-p+1}],
-    s_i = M_i s_{i-1} + c_i with M_i the companion matrix of -a[:, i] / d_i. ``ops`` are the
-    matrix's :func:`_scan_operators` (computed here when not given).
+    s_i = M_i s_{i-1} + c_i with M_i the companion matrix of -a[:, i] / d_i. (A
+    :class:`BandedCholesky` keeps the matrix's :func:`_scan_operators` instead of recomputing them.)
     """
     p, n = a.shape[-2:]
     R = b.shape[-1]
@@ -142,14 +162,10 @@ def _scan_solve(d: Tensor, a: Tensor, b: Tensor, ops: list[tuple[int, Tensor]] |
     c0 = (b / d.reshape(*lead, *d.shape)[..., :, None]).movedim(-2, 0)  # (n, ..., R); the sequence dim leads so its slices are contiguous
     if p == 0:
         return c0.expand(n, *batch, R).movedim(0, -2).contiguous()
-    if ops is None:
-        ops = _scan_operators(d, a)
+    ops = _scan_operators(d, a)
     Q = c0.new_zeros(n, *batch, p, R)  # (n, ..., p, R): partial sums, Q_i = s_i once complete
     Q[..., 0, :] = c0
-    mm = torch.mul if p == 1 else torch.matmul
-    for k, Mt in ops:
-        Q[k:] += mm(Mt.reshape(Mt.shape[0], *lead, *Mt.shape[1:]), Q[:-k])  # (n-k, ..., p, R)
-    return Q[..., 0, :].movedim(0, -2).contiguous()  # (..., n, R)
+    return _scan(Q, ops, lead)[..., 0, :].movedim(0, -2).contiguous()  # (..., n, R)
 
 
 def _seq_solve(d: Tensor, a: Tensor, b: Tensor) -> Tensor:
@@ -202,8 +218,9 @@ class BandedCholesky:
         for k in range(1, min(p, n - 1) + 1):
             U[..., k - 1, : n - k] = L[..., k, k:]
         self._bwd = (L[..., 0, :].flip(-1), U.flip(-1))
-        # dtype -> scan operators of the forward and backward solves (built here for L's dtype)
-        self._ops: dict = {L.dtype: (_scan_operators(*self._fwd), _scan_operators(*self._bwd))} if p > 0 else {}
+        # dtype -> scan operators of the forward (prefix) and backward (suffix) solves, built
+        # here for L's dtype
+        self._ops: dict = {L.dtype: self._operators(L.dtype)} if p > 0 else {}
 
     @classmethod
     def factor(cls, band: Tensor) -> "BandedCholesky":
@@ -219,6 +236,30 @@ class BandedCholesky:
         out._ops = {dt: tuple([(k, M[:, idx]) for k, M in ops] for ops in pair) for dt, pair in self._ops.items()}
         return out
 
+    def _operators(self, dtype) -> tuple[list, list]:
+        fwd = tuple(t.to(dtype) for t in self._fwd)
+        bwd = tuple(t.to(dtype) for t in self._bwd)
+        return _scan_operators(*fwd), _reverse_operators(_scan_operators(*bwd))
+
+    def _scan_solve(self, b: Tensor) -> Tensor:
+        """L y = b by a prefix scan, then Lᵀ x = y by a suffix scan, both in the sequence-major
+        layout (n, ..., p, R): one layout change in and one out, no flips."""
+        dtype = b.dtype
+        if dtype not in self._ops:
+            self._ops[dtype] = self._operators(dtype)
+        ops_f, ops_b = self._ops[dtype]
+        p, n, R = self.p, self.n, b.shape[-1]
+        diag = self.L[..., 0, :].to(dtype)  # (..., n)
+        batch = torch.broadcast_shapes(diag.shape[:-1], b.shape[:-2])
+        lead = (1,) * (len(batch) - diag.dim() + 1)
+        diag = diag.reshape(*lead, *diag.shape).movedim(-1, 0)[..., None]  # (n, ..., 1)
+        Q = b.new_zeros(n, *batch, p, R)
+        Q[..., 0, :] = b.movedim(-2, 0) / diag
+        y = _scan(Q, ops_f, lead)[..., 0, :]  # (n, ..., R)
+        Q = b.new_zeros(n, *batch, p, R)
+        Q[..., 0, :] = y / diag
+        return _scan(Q, ops_b, lead, reverse=True)[..., 0, :].movedim(0, -2).contiguous()
+
     def _solve(self, b: Tensor, method) -> Tensor:
         b, vector = _as_matrix(b, self.L, self.n)
         dtype = torch.promote_types(self.L.dtype, b.dtype)
@@ -226,11 +267,7 @@ class BandedCholesky:
         fwd = tuple(t.to(dtype) for t in self._fwd)
         bwd = tuple(t.to(dtype) for t in self._bwd)
         if method is _scan_solve and self.p > 0:
-            if dtype not in self._ops:
-                self._ops[dtype] = (_scan_operators(*fwd), _scan_operators(*bwd))
-            ops_f, ops_b = self._ops[dtype]
-            y = _scan_solve(*fwd, b, ops_f)  # L y = b, (..., n, R)
-            x = _scan_solve(*bwd, y.flip(-2), ops_b).flip(-2)  # Lᵀ x = y
+            x = self._scan_solve(b)
         else:
             y = method(*fwd, b)
             x = method(*bwd, y.flip(-2)).flip(-2)
@@ -238,7 +275,8 @@ class BandedCholesky:
 
     def solve(self, b: Tensor) -> Tensor:
         """Solve A x = b, b (..., n, R) or (..., n); parallel prefix scans, no Python loop over n.
-        The scan's matrix products are computed by the first solve and kept for later ones."""
+        The scans' matrix products come from the factorization (or the first solve in another
+        dtype) and are reused by every solve."""
         return self._solve(b, _scan_solve)
 
     def solve_sequential(self, b: Tensor) -> Tensor:
