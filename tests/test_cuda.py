@@ -32,13 +32,13 @@ def test_banded_solve_on_cuda_equals_cpu():
     assert torch.allclose(xg.cpu(), x, rtol=1e-10, atol=1e-12)
 
 
-@pytest.mark.parametrize("gradient", ["analytic", "exact"])
-def test_planar_plan_on_cuda_equals_cpu(gradient):
+@pytest.mark.parametrize("gradient,trials", [("analytic", 1), ("exact", 1), ("exact", 3)])
+def test_planar_plan_on_cuda_equals_cpu(gradient, trials):
     from tgo.tuning import AvoidanceSet
 
     data = AvoidanceSet.load(tgo.data_path("planar_avoidance.npz"))
     robot = tgo.Robot.builtin(data.robot)
-    planner = tgo.Planner(robot, data.planner_config(gradient=gradient, iterations=15))
+    planner = tgo.Planner(robot, data.planner_config(gradient=gradient, iterations=15, trials_per_round=trials))
     res = {}
     for dev in ("cpu", "cuda"):
         guide = data.guide(robot, device=dev)

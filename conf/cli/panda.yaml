@@ -11,3 +11,4 @@ min_margin: 0.03
 k_w1: 1.0                # eq. 29
 k_w2: 3.0
 gradient: analytic       # analytic (eq. 17) | exact | autograd
+trials_per_round: 2      # line-search step sizes per call: the same plan, faster for one problem

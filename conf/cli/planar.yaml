@@ -5,3 +5,4 @@ iterations: 200
 step_size: 1.0
 max_backtracks: 12
 weights: {smooth: 1.0, obs: 1000.0, demo: 0.01, man: 0.0}
+trials_per_round: 2      # line-search step sizes per call: the same plan, faster for one problem
