@@ -302,7 +302,32 @@ def test_generator_reproduces_the_shipped_set(data, tmp_path):
     made = make_planar_avoidance.make(seed=4)
     for k in ("demos", "centers", "radii", "guide_demos", "theta_star"):
         np.testing.assert_allclose(getattr(made, k), getattr(data, k), rtol=0, atol=1e-12)
-    assert list(made.split) == list(data.split) and made.settings == data.settings
+    assert list(made.split) == list(data.split)
+    # the settings to round-off (their floats are diagnostics of the expert's plans); a planner
+    # setting added since the set was made must be at its default, which plans the same
+    made_settings = dict(made.settings)
+    planner = dict(made_settings.pop("planner"))
+    defaults = tgo.tuning.planner_config_to_dict(tgo.PlannerConfig())
+    for key in set(planner) - set(data.settings["planner"]):
+        assert planner.pop(key) == defaults[key], key
+    assert planner == data.settings["planner"]
+    assert_close_tree(made_settings, {k: v for k, v in data.settings.items() if k != "planner"})
+
+
+def assert_close_tree(a, b, path="settings"):
+    """Nested dicts/lists equal, floats within 1e-12 absolute or 1e-9 relative."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), path
+        for k in a:
+            assert_close_tree(a[k], b[k], f"{path}/{k}")
+    elif isinstance(a, (list, tuple)):
+        assert isinstance(b, (list, tuple)) and len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_close_tree(x, y, f"{path}[{i}]")
+    elif isinstance(a, float):
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-12), path
+    else:
+        assert a == b, path
 
 
 # ------------------------------------------------------------------ the Fit criterion
