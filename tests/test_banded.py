@@ -420,3 +420,13 @@ def test_solves_in_other_dtypes_and_after_take_reuse_the_right_operators(p):
     assert set(sub._ops) == {torch.float32, torch.float64}
     assert torch.equal(sub.solve(b[idx]), x32[idx])
     assert rel_err(chol.take(idx).solve(b[idx]), dense_solve(banded_to_dense(band[idx]), b[idx])) < RTOL
+
+
+def test_diagonal_band_solves_like_dense():
+    """p = 0 (a diagonal matrix) takes the scan-free path of solve()."""
+    band = 1 + torch.rand(3, 1, 10, generator=make_gen("diag"), dtype=DTYPE)
+    b = torch.randn(3, 10, 2, generator=make_gen("diag-rhs"), dtype=DTYPE)
+    chol = BandedCholesky(band)
+    ref = dense_solve(banded_to_dense(band), b)
+    assert rel_err(chol.solve(b), ref) < RTOL and rel_err(chol.solve_sequential(b), ref) < RTOL
+    assert rel_err(chol.solve(b[..., 0])[..., None], ref[..., :1]) < RTOL  # a vector right-hand side

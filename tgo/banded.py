@@ -109,9 +109,12 @@ def banded_matvec(band: Tensor, x: Tensor) -> Tensor:
 
 
 def _scan_operators(d: Tensor, a: Tensor) -> list[tuple[int, Tensor]]:
-    """The products of the doubling prefix scan of :func:`_scan_solve`, which depend on the
-    matrix only: [(k, Mt_k)] for the shifts k = 1, 2, 4, ... < n, Mt_k (n-k, ..., p, p)
-    (the sequence dim leads). Computed once per factor, reused by every solve."""
+    """The system d_i z_i + sum_{k=1..p} a[k-1, i] z_{i-k} = b_i (z_{<0} = 0), d (..., n),
+    a (..., p, n), is the affine recurrence s_i = M_i s_{i-1} + b_i / d_i on the state
+    s_i = [z_i, ..., z_{i-p+1}], with M_i the companion matrix of -a[:, i] / d_i. Its doubling
+    (Hillis–Steele) prefix scan needs products of the M_i that depend on the matrix only:
+    [(k, Mt_k)] for the shifts k = 1, 2, 4, ... < n, Mt_k (n-k, ..., p, p) (the sequence dim
+    leads). Computed once per factor, reused by every solve (:func:`_scan`)."""
     p, n = a.shape[-2:]
     M = d.new_zeros(n, *d.shape[:-1], p, p)  # (n, ..., p, p)
     M[..., 0, :] = -(a / d[..., None, :]).movedim(-1, 0)
@@ -148,28 +151,8 @@ def _reverse_operators(ops: list[tuple[int, Tensor]]) -> list[tuple[int, Tensor]
     return [(k, M.flip(0)) for k, M in ops]
 
 
-def _scan_solve(d: Tensor, a: Tensor, b: Tensor) -> Tensor:
-    """Solve d_i z_i + sum_{k=1..p} a[k-1, i] z_{i-k} = b_i (z_{<0} = 0) by a doubling prefix scan.
-
-    d (..., n), a (..., p, n), b (..., n, R) -> z (..., n, R).  State s_i = [z_i, ..., z_{i-p+1}],
-    s_i = M_i s_{i-1} + c_i with M_i the companion matrix of -a[:, i] / d_i. (A
-    :class:`BandedCholesky` keeps the matrix's :func:`_scan_operators` instead of recomputing them.)
-    """
-    p, n = a.shape[-2:]
-    R = b.shape[-1]
-    batch = torch.broadcast_shapes(d.shape[:-1], b.shape[:-2])
-    lead = (1,) * (len(batch) + 1 - d.dim())  # align the batch dims of d, a with b's once n is moved first
-    c0 = (b / d.reshape(*lead, *d.shape)[..., :, None]).movedim(-2, 0)  # (n, ..., R); the sequence dim leads so its slices are contiguous
-    if p == 0:
-        return c0.expand(n, *batch, R).movedim(0, -2).contiguous()
-    ops = _scan_operators(d, a)
-    Q = c0.new_zeros(n, *batch, p, R)  # (n, ..., p, R): partial sums, Q_i = s_i once complete
-    Q[..., 0, :] = c0
-    return _scan(Q, ops, lead)[..., 0, :].movedim(0, -2).contiguous()  # (..., n, R)
-
-
 def _seq_solve(d: Tensor, a: Tensor, b: Tensor) -> Tensor:
-    """Same system as _scan_solve, by plain substitution (Python loop over n)."""
+    """The system of :func:`_scan_operators`, by plain substitution (Python loop over n)."""
     p, n = a.shape[-2:]
     z: list[Tensor] = []
     for i in range(n):
@@ -241,15 +224,26 @@ class BandedCholesky:
         bwd = tuple(t.to(dtype) for t in self._bwd)
         return _scan_operators(*fwd), _reverse_operators(_scan_operators(*bwd))
 
-    def _scan_solve(self, b: Tensor) -> Tensor:
-        """L y = b by a prefix scan, then Lᵀ x = y by a suffix scan, both in the sequence-major
-        layout (n, ..., p, R): one layout change in and one out, no flips."""
+    def _rhs(self, b: Tensor) -> tuple[Tensor, bool]:
+        """b as (..., n, R) in the promoted dtype of L and b, and whether it was a vector."""
+        b, vector = _as_matrix(b, self.L, self.n)
+        return b.to(torch.promote_types(self.L.dtype, b.dtype)), vector
+
+    def solve(self, b: Tensor) -> Tensor:
+        """Solve A x = b, b (..., n, R) or (..., n), without any Python loop over n: L y = b by a
+        prefix scan, then Lᵀ x = y by a suffix scan, both in the sequence-major layout
+        (n, ..., p, R) (one layout change in and one out, no flips). The scans' matrix products
+        come from the factorization (or the first solve in another dtype) and are reused."""
+        b, vector = self._rhs(b)
         dtype = b.dtype
+        diag = self.L[..., 0, :].to(dtype)  # (..., n)
+        if self.p == 0:  # diagonal: A = L²
+            x = b / diag[..., None].square()
+            return x.squeeze(-1) if vector else x
         if dtype not in self._ops:
             self._ops[dtype] = self._operators(dtype)
         ops_f, ops_b = self._ops[dtype]
         p, n, R = self.p, self.n, b.shape[-1]
-        diag = self.L[..., 0, :].to(dtype)  # (..., n)
         batch = torch.broadcast_shapes(diag.shape[:-1], b.shape[:-2])
         lead = (1,) * (len(batch) - diag.dim() + 1)
         diag = diag.reshape(*lead, *diag.shape).movedim(-1, 0)[..., None]  # (n, ..., 1)
@@ -258,30 +252,17 @@ class BandedCholesky:
         y = _scan(Q, ops_f, lead)[..., 0, :]  # (n, ..., R)
         Q = b.new_zeros(n, *batch, p, R)
         Q[..., 0, :] = y / diag
-        return _scan(Q, ops_b, lead, reverse=True)[..., 0, :].movedim(0, -2).contiguous()
-
-    def _solve(self, b: Tensor, method) -> Tensor:
-        b, vector = _as_matrix(b, self.L, self.n)
-        dtype = torch.promote_types(self.L.dtype, b.dtype)
-        b = b.to(dtype)
-        fwd = tuple(t.to(dtype) for t in self._fwd)
-        bwd = tuple(t.to(dtype) for t in self._bwd)
-        if method is _scan_solve and self.p > 0:
-            x = self._scan_solve(b)
-        else:
-            y = method(*fwd, b)
-            x = method(*bwd, y.flip(-2)).flip(-2)
+        x = _scan(Q, ops_b, lead, reverse=True)[..., 0, :].movedim(0, -2).contiguous()
         return x.squeeze(-1) if vector else x
-
-    def solve(self, b: Tensor) -> Tensor:
-        """Solve A x = b, b (..., n, R) or (..., n); parallel prefix scans, no Python loop over n.
-        The scans' matrix products come from the factorization (or the first solve in another
-        dtype) and are reused by every solve."""
-        return self._solve(b, _scan_solve)
 
     def solve_sequential(self, b: Tensor) -> Tensor:
         """Reference / fallback: same as solve() by plain substitution (Python loop over n)."""
-        return self._solve(b, _seq_solve)
+        b, vector = self._rhs(b)
+        fwd = tuple(t.to(b.dtype) for t in self._fwd)
+        bwd = tuple(t.to(b.dtype) for t in self._bwd)
+        y = _seq_solve(*fwd, b)  # L y = b
+        x = _seq_solve(*bwd, y.flip(-2)).flip(-2)  # Lᵀ x = y, on the reversed sequence
+        return x.squeeze(-1) if vector else x
 
 
 def banded_cholesky(band: Tensor) -> BandedCholesky:
