@@ -13,10 +13,14 @@ batch_sizes: [1, 16, 64, 256]
 pk_batch: 64             # B of pk_ratio and kernel_overhead
 banded_n: 256
 banded_batch: 256
+block_banded_n: 64       # block_banded_solve: waypoints (block rows) of D×D blocks
+block_banded_dof: 7      # joints per waypoint (D)
+block_banded_batch_sizes: [1, 64, 256]
 quick_repeats: 3
 quick_batch_sizes: [1, 16]
 quick_pk_batch: 16
 quick_banded_batch: 64
+quick_block_banded_batch_sizes: [1, 16]
 quick_bookshelf_iterations: 30   # quick mode: only the clearest goals, 30 iterations
 
 # (a)-(e): a Panda plan with every body sphere, from a straight line between random configurations

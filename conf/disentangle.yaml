@@ -34,19 +34,25 @@ weights:
   man: 0.0
 
 optimizer:
-  iterations: 200
-  step_size: 1.0e-3      # the Panda problem's covariant steps are ~1e-3 of the planar ones
+  step: lm               # lm (Levenberg–Marquardt damped by the metric) | covariant (eq. 30 with a line search)
+  iterations: 200        # accepted steps at most
+  damping: 1.0           # lm: initial μ of (H + μM)δ = −∇C (μ = 1: the covariant step η = 1 where H = 0)
+  min_damping: 1.0e-6    # lm: μ never drops below this
+  max_damping: 1.0e+10   # lm: a problem whose μ grows beyond this is stalled
+  accept_ratio: 1.0e-4   # lm: accept when the actual decrease is at least this times the predicted one
+  step_size: 1.0e-3     # covariant: initial η; the Panda problem's covariant steps are ~1e-3 of the planar ones
   max_step_size: 1.0
   step_growth: 2.0
   backtrack: 0.5
-  max_backtracks: 20
+  max_backtracks: 20     # trials rejected in a row (line-search backtracks, or lm damping increases) before a problem is stalled
   armijo: 1.0e-4
-  tolerance: 1.0e-6
-  subsamples: 4
-  check_resolution: 10
-  gradient: analytic
+  tolerance: 1.0e-6      # converged: the last step decreased the cost by at most this, relative, ...
+  gradient_tolerance: 1.0e-4  # ... and the gradient in the step's metric, ∇Cᵀ A⁻¹ ∇C <= this · |C|
+  subsamples: 4          # obstacle-cost samples per segment
+  check_resolution: 10   # dense collision check: samples per segment
+  gradient: exact        # exact (gradient of the discretized cost) | functional (eqs. 17, 25) | autograd
   limit_iterations: 10
-  trials_per_round: 1
+  trials_per_round: 1    # covariant: line-search step sizes evaluated per call (same plan; 2 is faster for single plans)
 
 tgo:
   margin_scale: 1.0

@@ -23,8 +23,10 @@ seed: 1              # >= 1 (cma treats 0 as random)
 init: null           # [smooth, obs, demo, man] to start from; null = random in the box (from seed)
 penalty: 1000.0      # L given to a candidate whose plan diverges (non-finite L)
 planner:             # null = the avoidance set's own planner settings (as the expert planned)
+  step: null
   iterations: null
   tolerance: null
+  gradient_tolerance: null
   subsamples: null
   gradient: null
   max_backtracks: null

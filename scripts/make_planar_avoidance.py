@@ -12,17 +12,14 @@ position. No human data is at hand, so the "expert" is the tgo planner itself wi
   phases are stratified over [0.2, 0.8]: strata 0, 2, 4, 6 give the 4 training scenes, strata
   1, 3, 5, 7 the 4 held-out scenes, each drawn uniformly in its stratum;
 * expert: the tgo planner with θ* and the settings in ``settings['planner']`` (N = 40 waypoints,
-  80 iterations, ``gradient="exact"``, ``subsamples=2``, ``tolerance=1e-9``), from the demo
-  mean. Exact gradients of the discretized cost are used (equal to autograd to round-off) because
-  with the functional gradient of eq. 17 (``gradient="analytic"``) the Armijo line search often
-  stalls after a few iterations (eq. 17 is not a descent direction of the discretized cost it
-  evaluates), at a point that jumps with the weights: a 1 % weight change then moves the plan by
-  several mm, more than the noise, and L(θ) becomes too rugged to tune. The tuner plans with the
-  same settings (it reads them from the file). A drawn scene is kept only if (a) the expert's plan
-  is collision-free, (b) the obstacle matters (the plan moves by more than 1 cm in L against the
-  plan in a free scene) and (c) changing any weight by ±2 % moves the expert's plan by at most
-  ``stable_tol`` (4 mm) in L (eq. 31, EE space); rejected draws are counted in
-  ``settings['rejected_draws']``;
+  ``subsamples=2``, otherwise the defaults: the LM step with exact gradients, run to
+  convergence), from the demo mean. The tuner plans with the same settings (it reads them from
+  the file), so L(θ) compares converged plans, which move smoothly with the weights (a plan cut
+  off at an iteration cap moves by more than the noise when a weight changes by 1 %). A drawn
+  scene is kept only if (a) the expert's plan is collision-free and converged, (b) the
+  obstacle matters (the plan moves by more than 1 cm in L against the plan in a free scene) and
+  (c) changing any weight by ±2 % moves the expert's plan by at most ``stable_tol`` (4 mm) in L
+  (eq. 31, EE space); rejected draws are counted in ``settings['rejected_draws']``;
 * noise: Σ_{k=1..3} a_k sin(kπt) per joint (zero at start and goal, smooth in time), a_k ~ N(0, 1),
   scaled so that the RMS end-effector displacement is ``noise_ee_rms`` (4 mm).
 
@@ -45,7 +42,7 @@ from tgo.tuning import AvoidanceSet, planner_config_to_dict, trajectory_distance
 
 THETA_STAR = [1.0, 500.0, 0.03, 0.05]  # [smooth, obs, demo, man]; the planar defaults are [1, 1000, 0.1, 0]
 WAYPOINTS = 40
-PLANNER = {"method": "tgo", "iterations": 80, "gradient": "exact", "subsamples": 2, "tolerance": 1e-9}
+PLANNER = {"method": "tgo", "subsamples": 2}
 ALIGN_SMOOTH = 3.0
 COV_FLOOR = 0.01
 RADIUS = 0.1
@@ -126,7 +123,8 @@ def make(seed: int = 4) -> AvoidanceSet:
             ref = res.trajectory[:1]
             spread = trajectory_distance(robot, res.trajectory[1:], ref, "ee")
             moved = float(trajectory_distance(robot, ref, free, "ee"))
-            ok = bool(res.collision_free[0]) and moved > 0.01 and float(spread.max()) <= STABLE_TOL
+            ok = (bool(res.collision_free[0]) and bool(res.converged.all()) and moved > 0.01
+                  and float(spread.max()) <= STABLE_TOL)
             if ok:
                 break
             rejected += 1
@@ -137,7 +135,8 @@ def make(seed: int = 4) -> AvoidanceSet:
         demos.append(demo.numpy())
         split.append("train" if k % 2 == 0 else "heldout")
         info.append({"phase": phase, "depth": depth, "center": c.tolist(), "radius": RADIUS,
-                     "expert_iterations": int(res.iterations[0]), "expert_min_clearance": float(res.min_clearance[0]),
+                     "expert_iterations": int(res.iterations[0]), "expert_status": res.status_names[0],
+                     "expert_min_clearance": float(res.min_clearance[0]),
                      "moved_vs_free": moved, "stability_max_L": float(spread.max()),
                      "noise_L": float(trajectory_distance(robot, demo[None], ref, "ee"))})
     settings = {

@@ -66,8 +66,8 @@ def run(cfg, out: Path) -> dict:
     robot = tgo.Robot.builtin(data.robot)
     p = cfg.planner
     planner_cfg = data.planner_config(
-        iterations=p.iterations, tolerance=p.tolerance, subsamples=p.subsamples,
-        gradient=_v(p.gradient), max_backtracks=p.max_backtracks,
+        step=_v(p.step), iterations=p.iterations, tolerance=p.tolerance, gradient_tolerance=p.gradient_tolerance,
+        subsamples=p.subsamples, gradient=_v(p.gradient), max_backtracks=p.max_backtracks,
     )
     guide = data.guide(robot)
     space = _v(cfg.space)

@@ -9,12 +9,17 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import tgo.banded
 from tgo.banded import (
     BandedCholesky,
+    BlockBandedCholesky,
     banded_cholesky,
     banded_from_dense,
     banded_matvec,
     banded_to_dense,
+    block_banded_from_dense,
+    block_banded_matvec,
+    block_banded_to_dense,
     solve_banded_spd,
 )
 
@@ -430,3 +435,328 @@ def test_diagonal_band_solves_like_dense():
     ref = dense_solve(banded_to_dense(band), b)
     assert rel_err(chol.solve(b), ref) < RTOL and rel_err(chol.solve_sequential(b), ref) < RTOL
     assert rel_err(chol.solve(b[..., 0])[..., None], ref[..., :1]) < RTOL  # a vector right-hand side
+
+
+
+# ====================================================================== block-banded matrices
+BLOCK_BANDWIDTHS = (0, 1, 2)
+BLOCK_SIZES = (1, 2, 3, 7)  # D
+BLOCK_NS = (1, 2, 3, 5, 8, 17, 64)
+BLOCK_BATCHES = ((), (1,), (7,), (2, 3))
+BLOCK_LARGE = [((256,), 16, 7, 1), ((2,), 512, 7, 1), ((4,), 512, 3, 2)]  # (batch, n, D, b)
+# "cyclic": reduce down to a single row (no dense base); "default": the library's dense base
+BASES = ("cyclic", "default")
+
+
+@pytest.fixture(params=BASES)
+def base(request, monkeypatch):
+    if request.param == "cyclic":
+        monkeypatch.setattr(tgo.banded, "DENSE_BASE_WORK", 0)
+    return request.param
+
+
+def random_block_band(batch, n, D, b, gen, rank=2, shift=0.1, dtype=DTYPE):
+    """A random SPD block-banded matrix in lower block-band form (*batch, b+1, n, D, D), and the same
+    matrix built densely (*batch, nD, nD) on its own: the sum over the windows of b+1 consecutive blocks
+    ending at block i of a random rank-``rank`` PSD term F_i F_iᵀ, plus ``shift`` I."""
+    V = torch.randn(*batch, n, b + 1, D, rank, generator=gen, dtype=dtype)  # V[..., i, t]: block i-t of F_i
+    band = torch.zeros(*batch, b + 1, n, D, D, dtype=dtype)
+    for k in range(b + 1):  # A_{r, r-k} += V[i, t] V[i, t+k]ᵀ with r = i - t
+        for t in range(b - k + 1):
+            if t + k < n:
+                band[..., k, k : n - t, :, :] += V[..., t + k :, t, :, :] @ V[..., t + k :, t + k, :, :].mT
+    band[..., 0, :, :, :] += shift * torch.eye(D, dtype=dtype)
+    A = shift * torch.eye(n * D, dtype=dtype).expand(*batch, n * D, n * D).clone()
+    for i in range(n):
+        lo = max(0, i - b)
+        F = V[..., i, : i - lo + 1, :, :].flip(-3).reshape(*batch, (i - lo + 1) * D, rank)  # blocks lo..i
+        A[..., lo * D : (i + 1) * D, lo * D : (i + 1) * D] += F @ F.mT
+    return band, A
+
+
+def flat(x: torch.Tensor) -> torch.Tensor:
+    """(..., n, D, R) -> (..., nD, R)."""
+    return x.reshape(*x.shape[:-3], -1, x.shape[-1])
+
+
+def block_rel_err(x: torch.Tensor, ref: torch.Tensor) -> float:
+    """max over batch elements of ‖x - ref‖ / ‖ref‖ over (n, D, R)."""
+    return float(((x - ref).flatten(-3).norm(dim=-1) / ref.flatten(-3).norm(dim=-1)).max())
+
+
+@functools.lru_cache(maxsize=4)
+def large_block_problem(batch, n, D, b):
+    """Cached (band, rhs, dense solution) of a large case, shared by both bases."""
+    band, A = random_block_band(batch, n, D, b, make_gen("block-large", batch, n, D, b))
+    f = torch.randn(*batch, n, D, 2, generator=make_gen("block-large-rhs", batch, n, D, b), dtype=DTYPE)
+    x_ref = dense_solve(A, flat(f)).reshape(f.shape)
+    return band, f, x_ref
+
+
+# ---------------------------------------------------------------------- solve vs dense
+@pytest.mark.parametrize("batch", BLOCK_BATCHES)
+@pytest.mark.parametrize("n", BLOCK_NS)
+@pytest.mark.parametrize("D", BLOCK_SIZES)
+@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
+def test_block_solve_matches_dense(b, D, n, batch, base):
+    band, A = random_block_band(batch, n, D, b, make_gen("block", b, D, n, batch))
+    f = torch.randn(*batch, n, D, 3, generator=make_gen("block-rhs", b, D, n, batch), dtype=DTYPE)
+    x_ref = dense_solve(A, flat(f)).reshape(f.shape)
+    chol = BlockBandedCholesky(band)
+    assert chol.ok.shape == batch and bool(chol.ok.all())
+    x = chol.solve(f)  # (..., n, D, R)
+    assert x.shape == f.shape and x.dtype == DTYPE
+    assert block_rel_err(x, x_ref) < RTOL
+    xv = chol.solve(f[..., 0])  # (..., n, D)
+    assert xv.shape == f.shape[:-1]
+    assert block_rel_err(xv[..., None], x_ref[..., :1]) < RTOL
+
+
+@pytest.mark.parametrize("batch,n,D,b", BLOCK_LARGE)
+def test_block_solve_matches_dense_large(batch, n, D, b, base):
+    band, f, x_ref = large_block_problem(batch, n, D, b)
+    chol = BlockBandedCholesky(band, check=False)
+    assert bool(chol.ok.all())
+    assert block_rel_err(chol.solve(f), x_ref) < RTOL
+
+
+@pytest.mark.parametrize("n", (64, 1024))
+def test_block_metric_kron_identity_matches_scalar_solver(n, base):
+    """The trajectory metric M ⊗ I_D (M the ill-conditioned KᵀWK/dt, cond up to ~1e8 at n = 1024)
+    solved for (n, D) equals the scalar banded solve of M with D columns."""
+    B, D = 4, 7
+    mband = random_band("metric", B, n, 1, make_gen("kron", n))  # (B, 2, n)
+    band = mband[..., None, None] * torch.eye(D, dtype=DTYPE)  # (B, 2, n, D, D)
+    f = torch.randn(B, n, D, generator=make_gen("kron-rhs", n), dtype=DTYPE)
+    x = BlockBandedCholesky(band).solve(f)
+    ref = BandedCholesky(mband).solve(f)  # (B, n, D): D right-hand sides
+    assert rel_err(x, ref) < (RTOL_ILL if n >= 512 else RTOL)
+
+
+@pytest.mark.parametrize("p", (0, 1, 2, 3))
+def test_block_with_unit_blocks_equals_scalar_solver(p, base):
+    """D = 1: a block band of width b = p is the scalar band of width p."""
+    for kind in ("kwk", "diagdom"):
+        sband = random_band(kind, 5, 37, p, make_gen("unit", kind, p))  # (B, p+1, n)
+        f = torch.randn(5, 37, 2, generator=make_gen("unit-rhs", kind, p), dtype=DTYPE)
+        x = BlockBandedCholesky(sband[..., None, None]).solve(f[..., None, :])  # (B, n, 1, R)
+        assert x.shape == (5, 37, 1, 2)
+        assert rel_err(x[..., 0, :], BandedCholesky(sband).solve(f)) < 1e-12
+        assert rel_err(x[..., 0, :], dense_solve(banded_to_dense(sband), f)) < RTOL
+
+
+def test_block_rhs_shapes_and_broadcasting(base):
+    n, D = 9, 3
+    band, A = random_block_band((4,), n, D, 1, make_gen("bcast"))
+    chol = BlockBandedCholesky(band)
+    # one factorization (unbatched) against a batch of right-hand sides, with and without R
+    chol0 = BlockBandedCholesky(band[0])
+    f = torch.randn(5, n, D, 2, generator=make_gen("bcast-rhs"), dtype=DTYPE)
+    ref0 = dense_solve(A[0], flat(f)).reshape(f.shape)
+    assert chol0.ok.shape == ()
+    assert block_rel_err(chol0.solve(f), ref0) < RTOL
+    xv = chol0.solve(f[..., 0])  # (5, n, D): read as a batch of vectors
+    assert xv.shape == (5, n, D) and block_rel_err(xv[..., None], ref0[..., :1]) < RTOL
+    # batch dims broadcast: factor (4,) against rhs (2, 1, n, D, R) -> (2, 4, n, D, R)
+    g = torch.randn(2, 1, n, D, 2, generator=make_gen("bcast-rhs2"), dtype=DTYPE)
+    x = chol.solve(g)
+    assert x.shape == (2, 4, n, D, 2)
+    assert block_rel_err(x, dense_solve(A, flat(g)).reshape(x.shape)) < RTOL
+    # n == D: a trailing (n, D, n) reads as (n, D, R) when the batch ranks say so
+    band3, A3 = random_block_band((), 3, 3, 1, make_gen("square"))
+    h = torch.randn(3, 3, 3, generator=make_gen("square-rhs"), dtype=DTYPE)
+    x3 = BlockBandedCholesky(band3).solve(h)
+    assert block_rel_err(x3, dense_solve(A3, flat(h)).reshape(h.shape)) < RTOL
+    assert block_rel_err(block_banded_matvec(band3, x3), h) < 1e-13
+
+
+# ---------------------------------------------------------------------- storage and matvec
+@pytest.mark.parametrize("D", (1, 3))
+@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS + (3,))
+def test_block_band_storage_roundtrip(b, D):
+    g = make_gen("block-roundtrip", b, D)
+    n = 7
+    X = torch.randn(2, n * D, n * D, generator=g, dtype=DTYPE)
+    bi = torch.arange(n * D) // D  # block index of each scalar row
+    A = (X + X.mT) * ((bi[:, None] - bi[None, :]).abs() <= b)  # symmetric, block bandwidth b
+    band = block_banded_from_dense(A, D, b)
+    assert band.shape == (2, b + 1, n, D, D)
+    for k in range(b + 1):
+        for i in range(n):
+            if i >= k:
+                assert torch.equal(band[1, k, i], A[1, i * D : (i + 1) * D, (i - k) * D : (i - k + 1) * D])
+            else:
+                assert torch.equal(band[1, k, i], torch.zeros(D, D, dtype=DTYPE))
+    assert torch.equal(block_banded_to_dense(band), A)
+    assert torch.equal(block_banded_from_dense(block_banded_to_dense(band), D, b), band)
+
+
+@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
+def test_block_helper_and_to_dense_agree(b):
+    """The test's band builder and its independent dense builder describe one matrix."""
+    band, A = random_block_band((3,), 11, 2, b, make_gen("helper", b))
+    assert torch.allclose(block_banded_to_dense(band), A, rtol=0, atol=1e-13)
+    assert torch.allclose(A, A.mT, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("D", (1, 3))
+@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS + (3,))
+def test_block_matvec_matches_dense(b, D):
+    n = 10
+    band, A = random_block_band((3,), n, D, b, make_gen("block-mv", b, D))
+    x = torch.randn(3, n, D, 4, generator=make_gen("block-mv-x", b, D), dtype=DTYPE)
+    y = block_banded_matvec(band, x)
+    assert y.shape == x.shape
+    assert block_rel_err(y, (A @ flat(x)).reshape(x.shape)) < 1e-14
+    yv = block_banded_matvec(band, x[..., 0])  # (B, n, D)
+    assert yv.shape == x.shape[:-1]
+    assert block_rel_err(yv[..., None], (A @ flat(x[..., :1])).reshape(*yv.shape, 1)) < 1e-14
+    y0 = block_banded_matvec(band[0], x)  # unbatched band, batched x
+    assert block_rel_err(y0, (A[0] @ flat(x)).reshape(x.shape)) < 1e-14
+
+
+@pytest.mark.parametrize("b", (1, 2, 3))
+def test_block_unused_entries_ignored(b, base):
+    n, D = 6, 2
+    band, A = random_block_band((2,), n, D, b, make_gen("junk", b))
+    f = torch.randn(2, n, D, 1, generator=make_gen("junk-rhs", b), dtype=DTYPE)
+    junk = band.clone()
+    for k in range(1, b + 1):
+        junk[..., k, : min(k, n), :, :] = float("nan") if k == 1 else 1e6  # entries i < k do not exist
+    chol = BlockBandedCholesky(junk)
+    assert bool(chol.ok.all())
+    assert block_rel_err(chol.solve(f), dense_solve(A, flat(f)).reshape(f.shape)) < RTOL
+    assert torch.equal(block_banded_to_dense(junk), block_banded_to_dense(band))
+    assert torch.equal(block_banded_matvec(junk, f), block_banded_matvec(band, f))
+
+
+# ---------------------------------------------------------------------- not SPD, not finite
+@pytest.mark.parametrize(
+    "b,D,n,row", [(0, 3, 17, 5), (1, 3, 17, 5), (1, 7, 64, 40), (2, 2, 17, 9), (2, 3, 17, 0), (1, 2, 5, 4)]
+)
+def test_block_not_spd_raises_naming_batch_and_row(b, D, n, row, base):
+    band, _ = random_block_band((4,), n, D, b, make_gen("nspd", b, D, n))
+    bad = band.clone()
+    bad[2, 0, row] = -torch.eye(D, dtype=DTYPE)  # e_rowᵀ A e_row < 0
+    with pytest.raises(ValueError, match=rf"not symmetric positive definite: .* batch index \(2,\), block row {row}$"):
+        BlockBandedCholesky(bad)
+    grid = bad.reshape(2, 2, *bad.shape[1:])  # element 2 is (1, 0) of a (2, 2) batch
+    with pytest.raises(ValueError, match=rf"batch index \(1, 0\), block row {row}$"):
+        BlockBandedCholesky(grid, check=True)
+    one = bad[2]
+    with pytest.raises(ValueError, match=rf"batch index \(\), block row {row}$"):
+        BlockBandedCholesky(one)
+
+
+@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
+def test_block_check_false_flags_exactly_the_bad_elements(b, base):
+    n, D = 17, 3
+    band, A = random_block_band((6,), n, D, b, make_gen("flags", b))
+    f = torch.randn(6, n, D, 2, generator=make_gen("flags-rhs", b), dtype=DTYPE)
+    bad = band.clone()
+    bad[1, 0, 3] = -torch.eye(D, dtype=DTYPE)  # indefinite
+    bad[4, 0, n - 1, 0, 0] = -50.0  # a negative diagonal entry in the last block row
+    if b > 0:
+        bad[5, 1, 8] = 1e3 * torch.ones(D, D, dtype=DTYPE)  # a coupling far larger than the diagonal
+    chol = BlockBandedCholesky(bad, check=False)  # must not raise
+    expected = torch.tensor([True, False, True, True, False, b == 0])
+    assert torch.equal(chol.ok, expected)
+    good = expected.nonzero()[:, 0]
+    x = chol.solve(f)
+    assert block_rel_err(x[good], dense_solve(A[good], flat(f[good])).reshape(f[good].shape)) < RTOL
+    with pytest.raises(ValueError, match=r"batch index \(1,\), block row 3$"):
+        BlockBandedCholesky(bad)
+
+
+@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
+def test_block_non_finite_input(b, base):
+    n, D = 9, 2
+    band, _ = random_block_band((3,), n, D, b, make_gen("nonfinite", b))
+    for k, value in ((b, float("nan")), (b, float("inf")), (0, float("inf"))):
+        bad = band.clone()
+        bad[1, k, 6, 1, 1] = value  # A_{6, 6-k}; k = 0: a diagonal entry (Cholesky passes +inf there)
+        chol = BlockBandedCholesky(bad, check=False)
+        assert torch.equal(chol.ok, torch.tensor([True, False, True]))
+        with pytest.raises(ValueError, match=r"non-finite entries at batch index \(1,\), block row 6$"):
+            BlockBandedCholesky(bad)
+
+
+def test_block_bad_shapes_raise():
+    band, _ = random_block_band((2,), 5, 3, 1, make_gen("shapes"))
+    chol = BlockBandedCholesky(band)
+    for bad in (torch.ones(2, 5, 3, 3, dtype=DTYPE)[0, 0], torch.ones(2, 2, 5, 3, 2, dtype=DTYPE),
+                torch.ones(2, 5, 3, 3, dtype=torch.int64), torch.ones(2, 0, 3, 3, dtype=DTYPE)):
+        with pytest.raises(ValueError):
+            BlockBandedCholesky(bad)
+    for rhs in (torch.ones(2, 4, 3, dtype=DTYPE), torch.ones(2, 5, 2, 1, dtype=DTYPE), torch.ones(5, dtype=DTYPE)):
+        with pytest.raises(ValueError, match="right-hand side"):
+            chol.solve(rhs)
+    with pytest.raises(ValueError):
+        block_banded_from_dense(torch.ones(10, 10, dtype=DTYPE), 3, 1)  # 10 is not a multiple of D
+    with pytest.raises(ValueError):
+        block_banded_from_dense(torch.ones(9, 9, dtype=DTYPE), 3, -1)
+
+
+# ---------------------------------------------------------------------- dtype, take, device
+@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
+def test_block_float32_close_to_float64(b, base):
+    n, D = 40, 7
+    band, _ = random_block_band((5,), n, D, b, make_gen("f32", b), rank=D, shift=1.0)
+    f = torch.randn(5, n, D, 2, generator=make_gen("f32-rhs", b), dtype=DTYPE)
+    x64 = BlockBandedCholesky(band).solve(f)
+    chol32 = BlockBandedCholesky(band.float())
+    x32 = chol32.solve(f.float())
+    assert x32.dtype == torch.float32 and bool(chol32.ok.all())
+    assert block_rel_err(x32.double(), x64) < 1e-4
+    mixed = chol32.solve(f)  # float32 factors, float64 right-hand side: solved in float64
+    assert mixed.dtype == torch.float64 and block_rel_err(mixed, x64) < 1e-4
+    assert block_banded_matvec(band.float(), x32).dtype == torch.float32
+
+
+@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
+def test_block_take_equals_refactoring(b, base):
+    n, D = 21, 3
+    band, A = random_block_band((6,), n, D, b, make_gen("take", b))
+    f = torch.randn(6, n, D, 2, generator=make_gen("take-rhs", b), dtype=DTYPE)
+    bad = band.clone()
+    bad[4, 0, 2] = -torch.eye(D, dtype=DTYPE)
+    chol = BlockBandedCholesky(bad, check=False)
+    idx = torch.tensor([5, 0, 4, 2])
+    sub = chol.take(idx)
+    assert torch.equal(sub.ok, torch.tensor([True, True, False, True]))
+    again = BlockBandedCholesky(bad[idx], check=False)
+    assert torch.equal(again.ok, sub.ok)
+    keep = torch.tensor([0, 1, 3])
+    x_sub = sub.solve(f[idx])
+    assert block_rel_err(x_sub[keep], again.solve(f[idx])[keep]) < 1e-14
+    assert block_rel_err(x_sub[keep], dense_solve(A[idx][keep], flat(f[idx][keep])).reshape(-1, n, D, 2)) < RTOL
+    chol.solve(f.float())  # factors in another dtype are carried through take() as well
+    assert sub.solve(f[idx].float()).dtype == torch.float64
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_block_device_follows_inputs(device, base):
+    band, A = random_block_band((3,), 30, 7, 2, make_gen("block-dev"))
+    f = torch.randn(3, 30, 7, 2, generator=make_gen("block-dev-rhs"), dtype=DTYPE)
+    chol = BlockBandedCholesky(band.to(device))
+    x = chol.solve(f.to(device))
+    assert x.device.type == device and chol.ok.device.type == device
+    assert block_rel_err(x.cpu(), dense_solve(A, flat(f)).reshape(f.shape)) < RTOL
+    assert block_banded_matvec(band.to(device), x).device.type == device
+    assert block_banded_to_dense(band.to(device)).device.type == device
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
+def test_block_factor_and_solve_do_not_synchronize_on_cuda(b, base):
+    band, _ = random_block_band((8,), 50, 7, b, make_gen("sync", b))
+    band, f = band.cuda(), torch.randn(8, 50, 7, device="cuda", dtype=DTYPE)
+    BlockBandedCholesky(band, check=False).solve(f)  # warm-up: builds and caches the layout
+    torch.cuda.synchronize()
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        chol = BlockBandedCholesky(band, check=False)
+        x = chol.solve(f)
+    finally:
+        torch.cuda.set_sync_debug_mode("default")
+    assert bool(chol.ok.all()) and torch.isfinite(x).all()

@@ -64,7 +64,7 @@ def test_malformed_input(name, tmp_path, capsys):
 def test_plan_writes_every_output(tmp_path, capsys):
     out = tmp_path / "run"
     obstacles = tmp_path / "scene.yaml"
-    obstacles.write_text("spheres:\n  - {name: ball, center: [0.9, 0.6], radius: 0.1}\n")
+    obstacles.write_text("spheres:\n  - {name: ball, center: [1.1, 0.5], radius: 0.1}\n")
     code, stdout, stderr = run(["plan", *PLANAR, "--obstacles", obstacles, "--iterations", 60, "--out", out], capsys)
     assert code == cli.EXIT_OK, stderr
     assert "collision-free" in stdout and "NOT" not in stdout
@@ -79,18 +79,35 @@ def test_plan_writes_every_output(tmp_path, capsys):
     np.testing.assert_allclose(csv, np.hstack([t[:, None], q]), rtol=1e-9, atol=1e-9)
     m = json.loads((out / "metrics.json").read_text())
     assert m["collision_free"] is True and m["min_clearance_m"] > 0 and m["backed_off"] is False
+    assert m["status"] == "converged" and m["converged"] is True and m["evaluations"] > m["iterations"] > 0
+    assert "converged in" in stdout
     assert m["obstacles"] == {"sphere": 1} and m["planner"]["method"] == "tgo"
     # the plan in the files is the planner's: re-check its clearance independently of the CLI
     robot = tgo.Robot.builtin("planar3")
     import torch
 
-    scene = tgo.Scene.spheres(torch.tensor([[0.9, 0.6]], dtype=torch.float64), torch.tensor([0.1], dtype=torch.float64))
+    scene = tgo.Scene.spheres(torch.tensor([[1.1, 0.5]], dtype=torch.float64), torch.tensor([0.1], dtype=torch.float64))
     free, clearance = tgo.collision_check(robot, scene, torch.as_tensor(q)[None])
     assert bool(free[0]) and abs(float(clearance[0]) - m["min_clearance_m"]) < 1e-12
     info = read_recording(out / "plan.rrd")
     for entity in ("world/demos/0", "world/distribution/covariance", "world/scene/sphere", "world/paths/tgo", "costs/tgo/total"):
         assert entity in info["entities"], entity
-    assert "tgo plan (tgo)" in stderr  # the progress bar
+    assert "tgo plan (tgo, lm)" in stderr  # the progress bar
+
+
+def test_a_plan_stuck_in_collision_says_so_and_seeds_escape_it(tmp_path, capsys):
+    """With the ball at (0.9, 0.6) the single default start ends in a local minimum where a
+    link stays pierced by the ball: exit 1, NOT collision-free, a hint to use --seeds, and the
+    status says how the optimizer ended. Four seeds find a collision-free plan."""
+    ball = tmp_path / "ball.yaml"
+    ball.write_text("spheres:\n  - {name: ball, center: [0.9, 0.6], radius: 0.1}\n")
+    code, stdout, stderr = run(["plan", *PLANAR, "--obstacles", ball, "--out", tmp_path / "one", "--quiet"], capsys)
+    m = json.loads((tmp_path / "one" / "metrics.json").read_text())
+    assert code == cli.EXIT_COLLISION and "NOT collision-free" in stdout and m["collision_free"] is False
+    assert m["status"] in ("converged", "max_iterations", "stalled") and "--seeds 4" in stderr
+    code, stdout, _ = run(["plan", *PLANAR, "--obstacles", ball, "--seeds", 4, "--out", tmp_path / "four", "--quiet"], capsys)
+    m = json.loads((tmp_path / "four" / "metrics.json").read_text())
+    assert code == cli.EXIT_OK and m["collision_free"] is True and m["status"] == "converged"
 
 
 def test_plan_that_is_not_collision_free_exits_1(tmp_path, capsys):

@@ -82,14 +82,14 @@ def test_local_collision_cost_is_continuous_and_grows_with_penetration():
     assert torch.allclose(dc, dd, atol=1e-6)
 
 
-def obstacle_case(robot, N, subsamples):
+def obstacle_case(robot, N, subsamples, gradient="functional"):
     """A smooth case: a circle the arm sweeps through mid-motion, clear of start and goal by
     more than the margin (so no boundary term of the discrete sum enters)."""
     traj = smooth_trajectory(N)
     x, _ = robot.end_effector(traj)
     centre = x[0, N // 2] + torch.tensor([0.1, 0.1], dtype=torch.float64)
     scene = tgo.Scene.spheres(centre[None], torch.tensor([0.1], dtype=torch.float64))
-    cost = tgo.ObstacleCost(robot, scene, margin=0.03, subsamples=subsamples)
+    cost = tgo.ObstacleCost(robot, scene, margin=0.03, subsamples=subsamples, gradient=gradient)
     xb, _ = robot.body_points(traj)
     d = scene.signed_distance(xb)[0] - robot.body_radii
     assert d[:, 0].min() > 0.03 and d[:, -1].min() > 0.03 and d.min() < 0  # penetrates mid-motion
@@ -98,6 +98,7 @@ def obstacle_case(robot, N, subsamples):
 
 @pytest.mark.parametrize("subsamples", [1, 4])
 def test_obstacle_gradient_converges_with_resolution(robot, subsamples):
+    """Eq. 17 (the functional gradient) approaches the gradient of the discretized cost."""
     errors = []
     for N in (50, 100, 200):
         cost, traj = obstacle_case(robot, N, subsamples)
@@ -119,7 +120,7 @@ def test_obstacle_margin_tensor_and_cost_value(robot):
 
 def test_manipulability_gradient_in_null_space(robot):
     traj = smooth_trajectory(25, 3)
-    cost = tgo.ManipulabilityCost(robot)
+    cost = tgo.ManipulabilityCost(robot, project=True)
     g = cost.functional_gradient(traj)
     _, J = robot.end_effector(traj)
     Jg = (J @ g[..., None]).squeeze(-1)
@@ -194,7 +195,7 @@ def test_exact_obstacle_gradient_equals_autograd(robots, name, subsamples):
     exact, ref = cost.functional_gradient(traj), autograd_gradient(cost, traj)
     assert cost(traj).min() > 0
     assert rel_err(interior(exact), interior(ref)) < 1e-12
-    functional = tgo.ObstacleCost(robot, scene, margin=0.1, subsamples=subsamples)
+    functional = tgo.ObstacleCost(robot, scene, margin=0.1, subsamples=subsamples, gradient="functional")
     assert torch.equal(functional(traj), cost(traj))  # same cost, only the gradient differs
     assert rel_err(interior(functional.functional_gradient(traj)), interior(ref)) > 1e-3
 

@@ -20,8 +20,29 @@ def test_readme_library_example(tmp_path, monkeypatch):
     assert bool(ns["result"].collision_free.all()) and bool(ns["chomp"].collision_free.all())
 
 
+def literal_blocks(doc: str) -> list[str]:
+    """The reST literal blocks of a docstring: the indented lines after each line ending in '::'."""
+    blocks, current, inside = [], [], False
+    for line in doc.splitlines():
+        if inside and line.strip() and not line.startswith(" "):
+            blocks.append("\n".join(current))
+            current, inside = [], False
+        if inside:
+            current.append(line)
+        elif line.rstrip().endswith("::"):
+            inside = True
+    if current:
+        blocks.append("\n".join(current))
+    return [textwrap.dedent(b) for b in blocks]
+
+
 @pytest.mark.parametrize("module", RUNNABLE)
 def test_module_docstring_example(module, tmp_path, monkeypatch):
+    """Every example block of the module docstring runs, in order, in one namespace."""
     monkeypatch.chdir(tmp_path)
     doc = importlib.import_module(module).__doc__
-    exec(textwrap.dedent(doc.split("Example::", 1)[1]), {})
+    blocks = literal_blocks(doc)
+    assert blocks and "Example::" in doc
+    ns: dict = {}
+    for code in blocks:
+        exec(code, ns)

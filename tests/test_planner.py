@@ -155,10 +155,12 @@ def test_bad_inputs(setup):
         planner.plan(guide.mean_q, scene, guide, weights=[1.0, 2.0])
 
 
-def test_exact_gradient_plans_equal_autograd_plans_and_do_not_stall():
-    """gradient="exact" (analytic gradients of the discretized costs) plans exactly as autograd;
-    on the avoidance scenes its line search keeps finding descent steps, where the functional
-    gradient of eq. 17 (gradient="analytic") stalls some problems within 20 iterations."""
+def test_exact_gradient_plans_equal_autograd_plans_and_functional_gradient_stalls():
+    """gradient="exact" (analytic gradients of the discretized costs) plans as autograd does. The
+    paper's functional gradients (eq. 17, with the null-space projection of eq. 25) are not the
+    gradient of the cost the step acceptance measures: with the covariant step some avoidance
+    problems stall (no step lowers the cost) within 20 iterations, and they are reported as
+    stalled, never as converged, although their gradient in the metric is still large."""
     from tgo.tuning import AvoidanceSet
 
     data = AvoidanceSet.load(tgo.data_path("planar_avoidance.npz"))
@@ -167,10 +169,23 @@ def test_exact_gradient_plans_equal_autograd_plans_and_do_not_stall():
     init = guide.mean_q.expand(len(data), -1, -1).contiguous()
     weights = tgo.Weights(*data.theta_star)
     res = {g: tgo.Planner(robot, data.planner_config(gradient=g, iterations=20)).plan(init, data.scenes(), guide, weights)
-           for g in ("exact", "autograd", "analytic")}
+           for g in ("exact", "autograd")}
     assert (res["exact"].trajectory - res["autograd"].trajectory).abs().max() < 1e-9
-    assert (res["exact"].iterations == 20).all()
-    assert (res["analytic"].iterations < 20).any()
+    assert res["exact"].status_names == res["autograd"].status_names
+    cfg = data.planner_config(gradient="functional", step="covariant", iterations=20)
+    functional = tgo.Planner(robot, cfg).plan(init, data.scenes(), guide, weights)
+    stalled = [i for i, s in enumerate(functional.status_names) if s == "stalled"]
+    assert stalled and not functional.converged[stalled].any()
+    assert (torch.diff(functional.cost, dim=1) <= 0).all()  # accepted on a decrease only
+    # the stalled plans are not stationary: the exact gradient in the metric is far from zero
+    exact = tgo.Planner(robot, data.planner_config())
+    lam = exact._weights(weights, len(data), init)
+    terms = exact.build_terms(data.scenes(), guide, init, lam)
+    ev = exact.evaluate(functional.trajectory, terms, lam)
+    band = exact.metric_band(guide, len(data), init.shape[1], init)
+    problem = tgo.planner.Problem(terms, tgo.BandedCholesky(band), band, lam)
+    gm = exact._metric_gradient(problem, functional.trajectory, ev.gradient)
+    assert (gm[stalled] > 100 * exact.config.gradient_tolerance * ev.total[stalled].abs()).all()
 
 
 def test_plan_in_an_empty_scene():
@@ -187,15 +202,17 @@ def test_plan_in_an_empty_scene():
 @pytest.mark.parametrize("trials", [2, 3, 5])
 def test_trials_per_round_plan_exactly_as_one_at_a_time(setup, method, trials):
     """Evaluating several step sizes of the line search in one call changes nothing but the
-    speed: same trajectories, cost histories, iteration counts and stops. With tolerance 0 the
-    problems run until their line search fails, and 7 backtracks are not a multiple of 2, 3 or 5,
-    so the last, shorter round is exercised too."""
+    speed: same trajectories, cost histories, iteration counts and stops (only the number of
+    evaluations grows). With tolerance 0 the problems run until their line search fails (the
+    functional gradient makes some fail), and 7 backtracks are not a multiple of 2, 3 or 5, so
+    the last, shorter round is exercised too."""
     robot, guide = setup
     scenes = tgo.Scene.stack([obstacle_on_mean(guide, p) for p in (0.2, 0.45, 0.8)])
     init = guide.mean_q.expand(3, -1, -1)
-    kw = dict(iterations=150, tolerance=0.0, max_backtracks=7, step_size=4.0, max_step_size=8.0)
+    kw = dict(step="covariant", gradient="functional", iterations=150, tolerance=0.0, max_backtracks=7, step_size=4.0,
+              max_step_size=8.0)
     ref = tgo.Planner(robot, config(method, **kw)).plan(init, scenes, guide)
     got = tgo.Planner(robot, config(method, trials_per_round=trials, **kw)).plan(init, scenes, guide)
-    assert bool(ref.converged.any()) and bool((ref.iterations < 150).any())  # some line search failed
-    for name in ("trajectory", "cost", "iterations", "converged", "backed_off", "collision_free"):
+    assert bool((ref.iterations < 150).any()) and "stalled" in ref.status_names  # some line search failed
+    for name in ("trajectory", "cost", "iterations", "status", "backed_off", "collision_free"):
         assert torch.equal(getattr(got, name), getattr(ref, name)), name

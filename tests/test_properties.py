@@ -10,7 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import tgo
-from tgo.banded import BandedCholesky, banded_from_dense, banded_to_dense
+import tgo.banded
+from tgo.banded import (
+    BandedCholesky,
+    BlockBandedCholesky,
+    banded_from_dense,
+    banded_to_dense,
+    block_banded_from_dense,
+    block_banded_to_dense,
+)
 
 SETTINGS = settings(max_examples=25, deadline=None, derandomize=True, database=None)  # writes nothing
 
@@ -37,6 +45,33 @@ def test_banded_solve_equals_dense_solve(n, p, B, R, seed, spread):
     assert ((x - ref).norm() / ref.norm()).item() < 1e-13 * max(scale, 1.0) + 1e-12
     assert torch.allclose(chol.solve_sequential(b), x, rtol=1e-9, atol=1e-12 * ref.abs().max().item())
     assert torch.equal(banded_to_dense(banded_from_dense(A, p)), A)
+
+
+@SETTINGS
+@given(n=st.integers(1, 40), D=st.integers(1, 5), b=st.integers(0, 3), B=st.integers(1, 3), R=st.integers(1, 2),
+       seed=st.integers(0, 10**6), cyclic=st.booleans())
+def test_block_banded_solve_equals_dense_solve(n, D, b, B, R, seed, cyclic):
+    """SPD block-banded A = LLᵀ + εI with random block-lower L of block bandwidth b, solved by
+    cyclic reduction all the way (``cyclic``) or down to the library's dense base."""
+    g = torch.Generator().manual_seed(seed)
+    N = n * D
+    blk = torch.arange(N) // D  # block index of each scalar row
+    lower = (blk[:, None] >= blk[None, :]) & (blk[:, None] - blk[None, :] <= b)  # block-lower, block bandwidth b
+    L = torch.randn(B, N, N, generator=g, dtype=torch.float64) * lower
+    A = L @ L.transpose(-1, -2) + 1e-3 * torch.eye(N, dtype=torch.float64)
+    A = A * ((blk[:, None] - blk[None, :]).abs() <= b)  # exactly block banded (it is, up to round-off)
+    f = torch.randn(B, n, D, R, generator=g, dtype=torch.float64)
+    band = block_banded_from_dense(A, D, b)
+    saved = tgo.banded.DENSE_BASE_WORK
+    tgo.banded.DENSE_BASE_WORK = 0 if cyclic else saved
+    try:
+        x = BlockBandedCholesky(band).solve(f)
+    finally:
+        tgo.banded.DENSE_BASE_WORK = saved
+    ref = torch.stack([torch.linalg.solve(A[i], f[i].reshape(N, R)) for i in range(B)]).reshape(f.shape)
+    scale = torch.linalg.cond(A).max().item()
+    assert ((x - ref).norm() / ref.norm()).item() < 1e-13 * max(scale, 1.0) + 1e-12
+    assert torch.equal(block_banded_to_dense(band), A)
 
 
 def _random_rotation(rng) -> np.ndarray:

@@ -49,6 +49,9 @@ def config(method: str, **kw) -> tgo.PlannerConfig:
     return tgo.PlannerConfig(method=method, weights=tgo.Weights(1.0, 1000.0, 0.1, 0.0), check_resolution=10, **kw)
 
 
+STEPS = ("lm", "covariant")
+
+
 class Poisoned(tgo.Planner):
     """Replaces the cost (``cost``: a value such as NaN/±inf, or None) and/or puts a NaN into the
     gradient (``grad_nan``) of the problems whose start row is one of ``starts`` (their index in
@@ -65,8 +68,8 @@ class Poisoned(tgo.Planner):
         self.count = torch.zeros(len(starts), dtype=torch.long)
         self.poisoned = 0  # evaluations poisoned, over all problems
 
-    def evaluate(self, traj, terms, weights, grad=True):
-        C, vals, g = super().evaluate(traj, terms, weights, grad)
+    def evaluate(self, traj, terms, weights, order=1, check=False):
+        C, vals, g, H = super().evaluate(traj, terms, weights, order, check)
         match = (traj[:, None, 0] == self.starts[None]).all(-1)  # (b, K)
         bad = torch.zeros(traj.shape[0], dtype=torch.bool)
         for row, col in match.nonzero().tolist():
@@ -83,7 +86,7 @@ class Poisoned(tgo.Planner):
         if self.grad_nan and g is not None:
             g = g.clone()
             g[bad, N // 2, 0] = NAN
-        return C, vals, g
+        return tgo.planner.Evaluation(C, vals, g, H)
 
 
 def max_deviation(traj: torch.Tensor, init: torch.Tensor) -> torch.Tensor:
@@ -109,18 +112,18 @@ def rerun_cost(planner, res, scene, guide, weights=None):
     clean = tgo.Planner(planner.robot, planner.config)
     lam = clean._weights(weights, res.trajectory.shape[0], res.trajectory)
     terms = clean.build_terms(scene, guide, res.trajectory, lam)
-    return clean.evaluate(res.trajectory, terms, lam)[0]
+    return clean.evaluate(res.trajectory, terms, lam, order=0).total
 
 
 # ---------------------------------------------------------------------- non-finite trial costs
-@pytest.mark.parametrize("method", ["chomp", "tgo"])
-def test_nonfinite_cost_region_is_backed_off(robot, guide, method):
+@pytest.mark.parametrize("method,step", [("chomp", "lm"), ("tgo", "lm"), ("chomp", "covariant")])
+def test_nonfinite_cost_region_is_backed_off(robot, guide, method, step):
     """Problems 1 (NaN), 3 (+inf) and 4 (−inf) get a non-finite cost beyond half the deviation
     their clean plan reaches: they stop at the edge, flagged; the others are untouched."""
     init, scenes = problems(robot)
     scene = tgo.Scene.stack(scenes)
     g = guide if method == "tgo" else None
-    cfg = config(method)
+    cfg = config(method, step=step)
     clean = tgo.Planner(robot, cfg).plan(init, scene, g, record=True)
     assert not clean.backed_off.any()
     reach = max_deviation(clean.trajectory, init)
@@ -153,13 +156,14 @@ def test_nonfinite_cost_region_is_backed_off(robot, guide, method):
         assert alone.iterations[0] == results[1].iterations[b] and not alone.backed_off[0]
 
 
-def test_several_affected_problems_in_one_batch(robot):
+@pytest.mark.parametrize("step", STEPS)
+def test_several_affected_problems_in_one_batch(robot, step):
     """NaN for problems 0 and 2, +inf for 5 after a few evaluations each (one call): exactly those
-    three are flagged; each one's trajectory is the clean run's iterate at the iteration it
-    stopped (everything before the poison is identical), and it stopped at once."""
+    three are flagged and end backed off; each one's trajectory is an iterate of the clean run
+    from before its plan ended (everything before the poison is identical)."""
     init, scenes = problems(robot)
     scene = tgo.Scene.stack(scenes)
-    cfg = config("chomp")
+    cfg = config("chomp", step=step)
     clean = tgo.Planner(robot, cfg).plan(init, scene, record=True)
     planner = Poisoned(robot, cfg, init[:, 0], cost=NAN, after={0: 3, 2: 6, 5: 1})
     planner_inf = Poisoned(robot, cfg, init[:, 0], cost=INF, after={5: 1})
@@ -167,13 +171,16 @@ def test_several_affected_problems_in_one_batch(robot):
     expected = torch.tensor([True, False, True, False, False, True])
     assert torch.equal(res.backed_off, expected)
     assert_safe(res)
+    T = clean.history.shape[1]
     for b in range(len(scenes)):
-        it = int(res.iterations[b])
-        assert torch.equal(res.trajectory[b], clean.history[b, it])
         if expected[b]:
-            assert it < int(clean.iterations[b]) and bool(res.converged[b])  # stopped by the poison
+            k = next(k for k in range(T) if torch.equal(res.trajectory[b], clean.history[b, k]))
+            assert k < T - 1 and torch.equal(res.cost[b, -1], clean.cost[b, k])
+            assert int(res.iterations[b]) < int(clean.iterations[b])
+            assert res.status_names[b] == "backed_off"  # stopped by the poison, never "converged"
         else:
             assert torch.equal(res.trajectory[b], clean.trajectory[b])
+            assert res.status_names[b] == clean.status_names[b]
     res_inf = planner_inf.plan(init, scene, record=True)
     assert torch.equal(res_inf.backed_off, torch.tensor([False] * 5 + [True]))
     assert torch.equal(res_inf.trajectory[5], res.trajectory[5])
@@ -222,17 +229,19 @@ def test_nan_gradient_at_finite_cost_is_rejected(robot, guide):
     assert (res.trajectory[others] - clean.trajectory[others]).abs().max() <= 1e-12
 
 
-def test_nan_gradient_at_the_initial_trajectory(robot):
+@pytest.mark.parametrize("step", STEPS)
+def test_nan_gradient_at_the_initial_trajectory(robot, step):
     """A NaN gradient from the first evaluation on (finite costs): no step can be taken, the
-    problem returns its (projected) initial trajectory, flagged, with a finite cost."""
+    problem returns its (projected) initial trajectory, flagged and backed off, with a finite cost."""
     init, scenes = problems(robot, B=3)
     scene = tgo.Scene.stack(scenes)
-    cfg = config("chomp")
+    cfg = config("chomp", step=step)
     planner = Poisoned(robot, cfg, init[:, 0], grad_nan=True, after={1: 0})
     res = planner.plan(init, scene, record=True)
     assert torch.equal(res.backed_off, torch.tensor([False, True, False]))
     assert_safe(res)
-    assert torch.equal(res.trajectory[1], init[1]) and res.iterations[1] == 0 and res.converged[1]
+    assert torch.equal(res.trajectory[1], init[1]) and res.iterations[1] == 0
+    assert res.status_names[1] == "backed_off" and not res.converged[1]
     clean = tgo.Planner(robot, cfg).plan(init, scene)
     assert torch.equal(res.cost[1, -1], clean.cost[1, 0])
     assert (res.trajectory[[0, 2]] - clean.trajectory[[0, 2]]).abs().max() <= 1e-12
@@ -288,44 +297,58 @@ def test_batch_equals_alone_to_1e_12(robot, guide):
             assert bool(alone.collision_free[0]) == bool(batch.collision_free[b])
 
 
-def test_callback_once_per_iteration(robot, guide):
+@pytest.mark.parametrize("step", STEPS)
+def test_callback_once_per_pass(robot, guide, step):
+    """The callback runs after every pass of the loop (an iteration of the covariant step, one
+    trial of the LM step) with the costs and which problems are still active."""
     init, scenes = problems(robot, B=4)
     calls = []
 
     def callback(iteration, cost, active):
         calls.append((iteration, cost.clone(), active.clone()))
 
-    res = tgo.Planner(robot, config("tgo", iterations=25)).plan(init, tgo.Scene.stack(scenes), guide, callback=callback)
+    cfg = config("tgo", iterations=25, step=step)
+    res = tgo.Planner(robot, cfg).plan(init, tgo.Scene.stack(scenes), guide, callback=callback)
     T = res.cost.shape[1] - 1
-    assert [c[0] for c in calls] == list(range(1, T + 1)) and 1 <= T <= 25
+    cap = 25 if step == "covariant" else 25 * (cfg.max_backtracks + 1)
+    assert [c[0] for c in calls] == list(range(1, T + 1)) and 1 <= T <= cap
     for it, cost, active in calls:
         assert cost.shape == (4,) and cost.dtype == DT and torch.equal(cost, res.cost[:, it])
         assert active.shape == (4,) and active.dtype == torch.bool
     actives = torch.stack([c[2] for c in calls])  # (T, B)
     assert (actives[1:] <= actives[:-1]).all()  # a problem that stopped stays stopped
-    assert torch.equal(actives[-1], ~res.converged)
+    assert not actives[-1].any() and (res.status >= 0).all()  # every plan ended with a status
     # problem b takes part in iteration 1 and in every iteration after a call that saw it active
     took_part = 1 + actives[:-1].sum(0)
-    assert ((res.iterations <= took_part) & (res.iterations >= took_part - 1)).all()
-    if T < 25:
+    assert (res.iterations <= took_part).all()
+    if step == "covariant":  # every iteration but possibly the last steps
+        assert (res.iterations >= took_part - 1).all()
+    if T < cap:
         assert not actives[-1].any()  # the loop ends early only when every problem stopped
+    if step == "lm":  # one evaluation per pass it took part in, plus the initial one
+        assert torch.equal(res.evaluations, 1 + took_part)
 
     calls.clear()
-    tgo.Planner(robot, config("chomp", iterations=0)).plan(init, tgo.Scene.stack(scenes), callback=callback)
-    assert calls == []
+    res = tgo.Planner(robot, config("chomp", iterations=0, step=step)).plan(init, tgo.Scene.stack(scenes), callback=callback)
+    assert calls == [] and res.status_names == ["max_iterations"] * 4
 
 
-def test_callback_sees_backed_off_problems_stop(robot):
-    """With a poisoned problem the callback still runs once per iteration and shows it inactive
-    from the iteration where no finite trial step was found."""
+@pytest.mark.parametrize("step", STEPS)
+def test_callback_sees_backed_off_problems_stop(robot, step):
+    """With a poisoned problem the callback still runs once per pass and shows it inactive
+    from the pass where it ran out of finite trial steps."""
     init, scenes = problems(robot, B=3)
     calls = []
-    planner = Poisoned(robot, config("chomp"), init[:, 0], cost=NAN, after={0: 2})
+    planner = Poisoned(robot, config("chomp", step=step), init[:, 0], cost=NAN, after={0: 2})
     res = planner.plan(init, tgo.Scene.stack(scenes), callback=lambda i, c, a: calls.append((i, a.clone())))
     assert [i for i, _ in calls] == list(range(1, res.cost.shape[1]))
     assert res.backed_off.tolist() == [True, False, False]
     stopped = next(i for i, a in calls if not a[0])
-    assert stopped == int(res.iterations[0]) + 1
+    if step == "covariant":  # the iteration whose whole line search met NaN
+        assert stopped == int(res.iterations[0]) + 1
+    else:  # max_backtracks NaN trials in a row after the last accepted one
+        assert stopped == int(res.evaluations[0]) - 1
+    assert res.status_names[0] == "backed_off"
 
 
 @pytest.mark.parametrize("trials", [2, 3])
@@ -336,22 +359,22 @@ def test_trials_after_the_taken_one_do_not_count(robot, trials):
     steps smaller than the taken one reach (the one-at-a-time search never evaluates them)."""
     init, scenes = problems(robot, B=3)
     scene = tgo.Scene.stack(scenes)
-    clean = tgo.Planner(robot, config("chomp", iterations=1)).plan(init, scene, record=True)
+    clean = tgo.Planner(robot, config("chomp", iterations=1, step="covariant")).plan(init, scene, record=True)
     first = max_deviation(clean.trajectory, init)  # deviation after the accepted step
     assert (first > 0).all()
 
     class Band(Poisoned):
-        def evaluate(self, traj, terms, weights, grad=True):
-            C, vals, g = tgo.Planner.evaluate(self, traj, terms, weights, grad)
+        def evaluate(self, traj, terms, weights, order=1, check=False):
+            C, vals, g, H = tgo.Planner.evaluate(self, traj, terms, weights, order, check)
             k = (traj[:, None, 0] == self.starts[None]).all(-1).long().argmax(1)  # problem of each row
             dev = max_deviation(traj, self.init[k])
             bad = (dev > 0) & (dev < 0.75 * first[k])
             self.poisoned += int(bad.sum())
-            return torch.where(bad, torch.full_like(C, NAN), C), vals, g
+            return tgo.planner.Evaluation(torch.where(bad, torch.full_like(C, NAN), C), vals, g, H)
 
-    sequential = Band(robot, config("chomp", iterations=1), init[:, 0], init)
+    sequential = Band(robot, config("chomp", iterations=1, step="covariant"), init[:, 0], init)
     ref = sequential.plan(init, scene, record=True)
-    batched = Band(robot, config("chomp", iterations=1, trials_per_round=trials), init[:, 0], init)
+    batched = Band(robot, config("chomp", iterations=1, trials_per_round=trials, step="covariant"), init[:, 0], init)
     res = batched.plan(init, scene, record=True)
     assert sequential.poisoned == 0 and batched.poisoned > 0  # only the batched search saw the band
     assert not bool(res.backed_off.any())

@@ -19,7 +19,7 @@ import tgo
 from tgo.tuning import AvoidanceSet, Objective, TuningConfig, trajectory_distance, tune
 
 ROOT = Path(__file__).resolve().parents[1]
-FAST_PLANNER = dict(iterations=4, gradient="analytic", subsamples=1)
+FAST_PLANNER = dict(iterations=4, gradient="exact", subsamples=1)
 TINY = dict(popsize=4, generations=3, sigma0=0.3)
 
 
@@ -91,7 +91,7 @@ def test_objective_equals_numpy(objective, robot, space):
     np.testing.assert_allclose(ev.L[0], sum(numpy_distance(plans[i], dem[i]) for i in range(len(dem))), rtol=1e-12)
 
 
-@pytest.mark.parametrize("gradient", ["analytic", "exact", "autograd"])
+@pytest.mark.parametrize("gradient", ["functional", "exact", "autograd"])
 def test_batched_generation_equals_per_candidate(data, robot, gradient):
     train = data.subset("train")
     objective = Objective(robot, data.planner_config(iterations=6, gradient=gradient, subsamples=1),
@@ -266,7 +266,7 @@ def test_script_end_to_end(tmp_path):
     from tgo.recording import read_recording
 
     out = tmp_path / "run"
-    args = [f"hydra.run.dir={out}", "popsize=3", "generations=2", "planner.iterations=3", "planner.gradient=analytic",
+    args = [f"hydra.run.dir={out}", "popsize=3", "generations=2", "planner.iterations=3", "planner.gradient=exact",
             "planner.subsamples=1", "seed=3"]
     run_script("tune.py", args, tmp_path)
     m = json.loads((out / "metrics.json").read_text())

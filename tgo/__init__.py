@@ -13,16 +13,27 @@ Example::
 from importlib import resources as _resources
 from pathlib import Path as _Path
 
-from .banded import BandedCholesky, banded_from_dense, banded_to_dense, solve_banded_spd
-from .costs import CostTerm, DemonstrationCost, ManipulabilityCost, ObstacleCost, SmoothnessCost
+from .banded import (
+    BandedCholesky,
+    BlockBandedCholesky,
+    banded_from_dense,
+    banded_to_dense,
+    block_banded_from_dense,
+    block_banded_matvec,
+    block_banded_to_dense,
+    solve_banded_spd,
+)
+from .costs import CostTerm, DemonstrationCost, ManipulabilityCost, ObstacleCost, SmoothnessCost, TermEvaluation
 from .demos import Demonstrations
 from .distribution import ConditionalDistribution, TrajectoryDistribution
 from .planner import (
     GradientSource,
     Method,
     PlanResult,
+    PlanStatus,
     Planner,
     PlannerConfig,
+    Step,
     Weights,
     collision_check,
     metric_weights,
@@ -42,6 +53,7 @@ def data_path(name: str) -> _Path:
 
 __all__ = [
     "BandedCholesky",
+    "BlockBandedCholesky",
     "BodySpheres",
     "ConditionalDistribution",
     "CostTerm",
@@ -54,15 +66,21 @@ __all__ = [
     "MultiStartResult",
     "ObstacleCost",
     "PlanResult",
+    "PlanStatus",
     "Planner",
     "PlannerConfig",
     "Robot",
     "Scene",
     "SmoothnessCost",
+    "Step",
+    "TermEvaluation",
     "TrajectoryDistribution",
     "Weights",
     "banded_from_dense",
     "banded_to_dense",
+    "block_banded_from_dense",
+    "block_banded_matvec",
+    "block_banded_to_dense",
     "collision_check",
     "data_path",
     "metric_weights",

@@ -305,7 +305,8 @@ def cmd_plan(args) -> int:
     if not args.quiet:
         from tqdm import tqdm
 
-        bar = tqdm(total=cfg.iterations, desc=f"tgo plan ({cfg.method.value})", unit="it", file=sys.stderr, leave=False)
+        # one tick per pass of the optimizer (an LM trial or a covariant iteration)
+        bar = tqdm(desc=f"tgo plan ({cfg.method.value}, {cfg.step.value})", unit="pass", file=sys.stderr, leave=False)
 
     def progress(it, cost, active):
         if bar is not None:
@@ -353,8 +354,15 @@ def cmd_plan(args) -> int:
     status = "collision-free" if ok else ("NOT collision-free" if not bool(result.collision_free[0]) else "outside the joint limits")
     clearance = metrics["min_clearance_m"]
     gap = "no obstacles" if clearance is None else f"min clearance {clearance * 1000:.1f} mm"
-    print(f"tgo plan: {status}: {gap}, {int(result.iterations[0])} iterations, "
-          f"{plan_s:.2f} s; wrote {', '.join(OUTPUT_FILES)} to {out}")
+    ended = result.status_names[0]
+    how = {"converged": "converged in", "stalled": "stalled after", "max_iterations": "stopped at the cap of",
+           "backed_off": "backed off after"}[ended]
+    print(f"tgo plan: {status}: {gap}, {how} {int(result.iterations[0])} iterations ({int(result.evaluations[0])} "
+          f"evaluations), {plan_s:.2f} s; wrote {', '.join(OUTPUT_FILES)} to {out}")
+    if not bool(result.collision_free[0]) and args.seeds == 1:
+        print(f"tgo plan: hint: the plan ended ({ended}) in collision, in a local minimum of the cost or on its way to "
+              "one; --seeds 4 starts from several initial trajectories and keeps the best collision-free one",
+              file=sys.stderr)
     if bool(result.backed_off[0]):
         print("tgo plan: warning: the optimization met a NaN/inf cost and backed off its step; the trajectory is the "
               "best finite one reached", file=sys.stderr)
@@ -404,8 +412,10 @@ def _metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings
         "within_limits": bool(result.within_limits[0]),
         "min_clearance_m": None if not any(v for v in obstacles.count.values()) else float(result.min_clearance[0]),
         "backed_off": bool(result.backed_off[0]),
+        "status": result.status_names[0],
         "converged": bool(result.converged[0]),
         "iterations": int(result.iterations[0]),
+        "evaluations": int(result.evaluations[0]),
         "cost_initial": float(result.cost[0, 0]),
         "cost_final": float(result.cost[0, -1]),
         "costs_final": {k: float(v[0, -1]) for k, v in result.costs.items()},
@@ -423,7 +433,8 @@ def _metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings
         "device": args.device,
         "seeds": {"count": args.seeds, "scale_rad": args.seed_scale, "random_seed": args.random_seed},
         "planner": {"method": cfg.method.value, "waypoints": int(traj.shape[1]), "iterations_budget": cfg.iterations,
-                    "weights": dataclasses.asdict(cfg.weights), "gradient": cfg.gradient.value},
+                    "weights": dataclasses.asdict(cfg.weights), "gradient": cfg.gradient.value, "step": cfg.step.value,
+                    "tolerance": cfg.tolerance, "gradient_tolerance": cfg.gradient_tolerance},
         "warnings": warnings,
     }
 

@@ -1,22 +1,66 @@
-"""Cost terms of the demonstration-guided cost functional (paper eq. 10).
+"""Cost terms of the demonstration-guided cost functional (paper eq. 10), and the protocol that
+a user's own term follows.
 
 Every term is a ``torch.nn.Module`` over batched joint trajectories ``traj`` (B, N, D) on
-t in [0, 1] (dt = 1/(N-1)), with fixed start ``traj[:, 0]`` and goal ``traj[:, -1]``:
+t in [0, 1] (dt = 1/(N-1)), with fixed start ``traj[:, 0]`` and goal ``traj[:, -1]``. The
+planner calls :meth:`CostTerm.evaluate` with one shared :class:`TrajectoryKinematics` (one FK
+pass for every term) and an ``order``:
 
-* ``forward(traj) -> (B,)``: the discretized cost (differentiable by autograd);
-* ``functional_gradient(traj) -> (B, N, D)``: the analytic gradient with respect to the
-  waypoints, i.e. the functional gradient of the paper times dt. Start and goal rows are 0.
+* 0: the discretized cost (B,);
+* 1: and its gradient with respect to the waypoints, given as task-space gradients on the FK
+  samples (``point_gradient``, mapped to joints by one Jᵀ product for all terms together) and/or
+  as joint-space gradients (``joint_gradient``);
+* 2: and a positive-semidefinite Gauss–Newton curvature in the block-banded layout of the
+  second-order step (``curvature``, (B, b+1, N, D, D), lower block-band form:
+  ``curvature[:, k, i]`` is the D×D block of waypoints i and i−k; see :mod:`tgo.banded`).
 
-Weights are not part of a term: the planner multiplies them in, so a tuner can change them
-without rebuilding anything.
+Public conveniences on every term: ``forward(traj) -> (B,)``, ``functional_gradient(traj) ->
+(B, N, D)`` (rows 0 and N−1 zero) and ``curvature(traj) -> (B, b+1, N, D, D)``.
+
+Weights are not part of the built-in terms: the planner multiplies them in, so a tuner can
+change them without rebuilding anything. A user's term carries a default ``weight``.
 
 Example::
 
     import torch, tgo
+    from tgo.costs import CostTerm, TermEvaluation
+
     robot = tgo.Robot.builtin("planar3")
     traj = torch.zeros(1, 40, 3, dtype=torch.float64)
     smooth = tgo.SmoothnessCost()
-    c, g = smooth(traj), smooth.functional_gradient(traj)      # (1,), (1, 40, 3)
+    c, g, H = smooth(traj), smooth.functional_gradient(traj), smooth.curvature(traj)   # (1,), (1, 40, 3), (1, 2, 40, 3, 3)
+
+A term of one's own, a task-space via point (its gradient and curvature are checked against
+autograd in the tests)::
+
+    class ViaPoint(CostTerm):
+        # ½‖x_e(t_i) − target‖² at waypoint i: the end effector passes through a point
+
+        name = "via"
+        batched = ("target",)
+
+        def __init__(self, robot, target, index, weight=100.0):
+            super().__init__(robot, subsamples=1, weight=weight)
+            self.target, self.index = target, index            # (B or 1, P), waypoint index
+
+        def evaluate(self, tk, order=1):
+            err = tk.ee[:, self.index] - self.target            # (B, P)
+            out = TermEvaluation(0.5 * err.pow(2).sum(-1))
+            if order >= 1:
+                pg = tk.point_zeros()                           # (B, Nf, K, P)
+                pg[:, self.index * tk.subsamples, 0] = err
+                out.point_gradient = pg
+            if order >= 2:                                      # JᵀJ at that waypoint
+                J = tk.waypoint_jacobian(0)[:, self.index]      # (B, P, D)
+                out.curvature = tk.block_diagonal_at(self.index, J.mT @ J)
+            return out
+
+    demos = tgo.Demonstrations.load(tgo.data_path("planar_demos.npz")).align().resample(40)
+    guide = tgo.TrajectoryDistribution(robot, demos).condition()
+    via = ViaPoint(robot, guide.mean_ee[:, 20] + torch.tensor([0.0, 0.1], dtype=torch.float64), 20)
+    planner = tgo.Planner(robot, tgo.PlannerConfig(method="tgo"), terms=[via])
+    result = planner.plan(guide.mean_q, tgo.Scene.empty(robot.task_dim), guide)
+    result.costs["via"][:, -1]                                  # the via term's final value
 """
 
 from __future__ import annotations
@@ -33,14 +77,17 @@ from .trajectory import time_step, upsample, upsample_transpose
 
 __all__ = [
     "TrajectoryKinematics",
+    "TermEvaluation",
     "CostTerm",
     "SmoothnessCost",
     "DemonstrationCost",
     "ObstacleCost",
     "ManipulabilityCost",
     "local_collision_cost",
+    "collision_curvature",
     "manipulability",
     "adjugate",
+    "add_bands",
     "OBSTACLE_GRADIENTS",
 ]
 
@@ -48,12 +95,45 @@ SPEED_EPS = 1e-6  # m/s; keeps ‖ẋ‖ differentiable where a body point is at
 MANIP_EPS = 1e-12  # keeps √det(JJᵀ) differentiable at singularities
 
 
+def add_bands(a: Tensor | None, b: Tensor | None) -> Tensor | None:
+    """Sum of two lower block bands (…, b+1, N, D, D) of possibly different widths and
+    broadcastable batch shapes (None is zero)."""
+    if a is None:
+        return b
+    if b is None:
+        return a
+    if a.shape[-4] < b.shape[-4]:
+        a, b = b, a
+    if a.shape[-4] == b.shape[-4]:
+        return a + b
+    out = a.expand(torch.broadcast_shapes(a.shape[:-4], b.shape[:-4]) + a.shape[-4:]).clone()
+    out[..., : b.shape[-4], :, :, :] += b
+    return out
+
+
+@dataclasses.dataclass
+class TermEvaluation:
+    """What a cost term returns for a batch of B trajectories (N waypoints, D joints).
+
+    cost (B,); point_gradient (B, Nf, K, P) task-space gradients on the FK samples (point 0 the
+    end effector, 1..U the body spheres) or None; joint_gradient (B, N, D) or None (the
+    gradient is Jᵀ·point_gradient, through the upsampling, plus joint_gradient); curvature
+    (B, b+1, N, D, D) a symmetric positive-semidefinite Gauss–Newton curvature in lower
+    block-band form, or None (zero). Any leading 1 broadcasts over the batch."""
+
+    cost: Tensor
+    point_gradient: Tensor | None = None
+    joint_gradient: Tensor | None = None
+    curvature: Tensor | None = None
+
+
 @dataclasses.dataclass
 class TrajectoryKinematics:
-    """One FK pass over a trajectory upsampled ``subsamples`` times (waypoints included).
+    """One FK pass over a trajectory upsampled ``subsamples`` times (waypoints included), and
+    the maps from task space to the waypoints that the terms share.
 
     ``state.positions`` is (B, Nf, K, P) with Nf = (N-1)·S + 1; point 0 is the end effector,
-    points 1..U are the body spheres. Costs return task-space gradients on these samples and
+    points 1..U are the body spheres. Terms return task-space gradients on these samples and
     :meth:`joint_gradient` maps them to the waypoints with one vector-Jacobian product."""
 
     traj: Tensor  # (B, N, D)
@@ -81,9 +161,54 @@ class TrajectoryKinematics:
         """Body-point positions at every fine sample, (B, Nf, U, P)."""
         return self.state.positions[:, :, 1:]
 
+    def point_zeros(self) -> Tensor:
+        """A zero task-space gradient (B, Nf, K, P) to fill in."""
+        return self.state.positions.new_zeros(self.state.positions.shape)
+
     def joint_gradient(self, point_grads: Tensor) -> Tensor:
         """(B, Nf, K, P) task-space gradients -> (B, N, D) waypoint gradients."""
         return upsample_transpose(self.state.vjp(point_grads), self.subsamples)
+
+    def point_jacobian_products(self, point_vectors: Tensor, first: int = 0) -> Tensor:
+        """J_kᵀ a_k per point and fine sample (not summed): (B, Nf, K', P) -> (B, Nf, K', D) for
+        the points ``first .. first+K'-1`` (see :meth:`tgo.robot.KinematicState.point_vjp`)."""
+        return self.state.point_vjp(point_vectors, first)
+
+    def waypoint_jacobian(self, point: int = 0) -> Tensor:
+        """Positional Jacobian (B, N, P, D) of one point (0: the end effector) at the waypoints."""
+        st = self.state.every(self.subsamples)
+        J = st.jacobian_world(point)  # (B, N, 3, D)
+        axes = st.robot.task_axes
+        return J if axes == (0, 1, 2) else J[..., list(axes), :]
+
+    def sample_curvature(self, H: Tensor) -> Tensor:
+        """Per-sample joint-space curvatures H (B, Nf, D, D) -> the waypoint block band
+        (B, 2, N, D, D) (block diagonal (B, 1, N, D, D) without sub-samples): a sample at
+        fraction α of segment k depends on (1−α)·q_k + α·q_{k+1}, so it adds (1−α)²H, α²H and
+        α(1−α)H to the blocks (k, k), (k+1, k+1) and (k+1, k)."""
+        S = self.subsamples
+        if S == 1:
+            return H[:, None]
+        B, Nf, D = H.shape[0], H.shape[1], H.shape[-1]
+        N = (Nf - 1) // S + 1
+        a = torch.arange(S, dtype=H.dtype, device=H.device) / S
+        wts = torch.stack([(1 - a) ** 2, a**2, a * (1 - a)])  # (3, S)
+        seg = H[:, :-1].reshape(B, N - 1, S, D * D)
+        parts = torch.einsum("ws,bksx->wbkx", wts, seg).reshape(3, B, N - 1, D, D)
+        band = H.new_zeros(B, 2, N, D, D)
+        band[:, 0, :-1] = parts[0]
+        band[:, 0, 1:] += parts[1]
+        band[:, 0, -1] += H[:, -1]
+        band[:, 1, 1:] = parts[2]
+        return band
+
+    def block_diagonal_at(self, index: int, block: Tensor) -> Tensor:
+        """A block-diagonal band (B, 1, N, D, D) that is ``block`` (B, D, D) at waypoint ``index``
+        and zero elsewhere."""
+        N = self.traj.shape[1]
+        band = block.new_zeros(block.shape[0], 1, N, *block.shape[-2:])
+        band[:, 0, index] = block
+        return band
 
 
 def _zero_ends(g: Tensor) -> Tensor:
@@ -94,21 +219,31 @@ def _zero_ends(g: Tensor) -> Tensor:
 
 
 class CostTerm(nn.Module):
-    """Base class. Subclasses implement :meth:`evaluate`, which the planner calls with a shared
-    :class:`TrajectoryKinematics` so all terms use one FK pass."""
+    """Base class of the cost terms, and the protocol that a user's own term follows.
+
+    A term has a ``name`` (unique among the planner's terms; the key of its cost history), a
+    default ``weight`` (used where the planner is not given one, e.g. for a user's term),
+    ``needs_kinematics`` (False for terms of the joint values only), ``subsamples`` (the FK
+    samples per segment it needs: a term may use more or fewer than the planner's, but the
+    planner shares one FK pass, so every term it holds must use the planner's ``subsamples`` or
+    not need kinematics), and ``batched``: the names of attributes with a leading problem
+    dimension (B or 1), which :meth:`take` slices when the planner drops finished problems.
+
+    :meth:`evaluate` (tk, order) returns a :class:`TermEvaluation`: order 0 the cost, 1 and its
+    gradient, 2 and its curvature (None where it has none: a zero curvature is valid, and the
+    planner's damping then decides the step along it)."""
 
     name = "cost"
     needs_kinematics = True
-    batched: tuple[str, ...] = ()  # attributes with a leading problem dimension (B or 1)
+    batched: tuple[str, ...] = ()
 
-    def __init__(self, robot: Robot | None = None, subsamples: int = 1):
+    def __init__(self, robot: Robot | None = None, subsamples: int = 1, weight: float = 1.0):
         super().__init__()
         self.robot = robot
         self.subsamples = subsamples
+        self.weight = weight
 
-    def evaluate(self, tk: TrajectoryKinematics, grad: bool = True) -> tuple[Tensor, Tensor | None, Tensor | None]:
-        """Returns cost (B,), task-space point gradients (B, Nf, K, P) or None, and joint-space
-        waypoint gradients (B, N, D) or None."""
+    def evaluate(self, tk: TrajectoryKinematics, order: int = 1) -> TermEvaluation:
         raise NotImplementedError
 
     def take(self, idx: Tensor) -> "CostTerm":
@@ -127,24 +262,41 @@ class CostTerm(nn.Module):
         return TrajectoryKinematics.compute(robot, traj, self.subsamples, validate=True)
 
     def forward(self, traj: Tensor) -> Tensor:
-        return self.evaluate(self._kinematics(traj), grad=False)[0]
+        return self.evaluate(self._kinematics(traj), order=0).cost
 
     def functional_gradient(self, traj: Tensor) -> Tensor:
+        """The gradient (B, N, D) that the planner uses (rows 0 and N−1 zero)."""
         tk = self._kinematics(traj.detach())
-        _, pg, jg = self.evaluate(tk, grad=True)
+        ev = self.evaluate(tk, order=1)
         g = torch.zeros_like(traj)
-        if pg is not None:
-            g = g + tk.joint_gradient(pg)
-        if jg is not None:
-            g = g + jg
+        if ev.point_gradient is not None:
+            g = g + tk.joint_gradient(ev.point_gradient)
+        if ev.joint_gradient is not None:
+            g = g + ev.joint_gradient
         return _zero_ends(g)
+
+    def curvature(self, traj: Tensor) -> Tensor | None:
+        """The Gauss–Newton curvature (B, b+1, N, D, D) over all waypoints (None: zero)."""
+        return self.evaluate(self._kinematics(traj.detach()), order=2).curvature
+
+
+def _difference_band(N: int, D: int, like: Tensor, scale: float) -> Tensor:
+    """scale·KᵀK over all N waypoints as a block band (1, 2, N, D, D): K the first differences."""
+    eye = torch.eye(D, dtype=like.dtype, device=like.device)
+    diag = like.new_full((N,), 2 * scale)
+    diag[0] = diag[-1] = scale
+    band = like.new_zeros(1, 2, N, D, D)
+    band[0, 0] = diag[:, None, None] * eye
+    band[0, 1, 1:] = -scale * eye
+    return band
 
 
 class SmoothnessCost(CostTerm):
     """c_smooth = ½∫‖q̇‖²dt (eq. 19), discretized as ½‖Kτ + e‖²/dt (eq. 20) with the
     first-difference matrix K over the interior waypoints and the fixed start and goal in e
-    (eqs. 21-22). Its gradient is Kᵀ(Kτ + e)/dt (eq. 23). K is never formed: differences of
-    neighbouring waypoints compute the same products."""
+    (eqs. 21-22). Its gradient is Kᵀ(Kτ + e)/dt (eq. 23) and its curvature KᵀK/dt exactly
+    (block tridiagonal, identity blocks). K is never formed: differences of neighbouring
+    waypoints compute the same products."""
 
     name = "smooth"
     needs_kinematics = False
@@ -152,19 +304,22 @@ class SmoothnessCost(CostTerm):
     def __init__(self):
         super().__init__(None, 1)
 
-    def evaluate(self, tk, grad=True):
+    def evaluate(self, tk, order=1):
         traj, dt = tk.traj, tk.dt
         vel = torch.diff(traj, dim=1)  # (B, N-1, D) = rows of Kτ + e
-        cost = 0.5 * vel.pow(2).sum((1, 2)) / dt
-        if not grad:
-            return cost, None, None
-        g = torch.zeros_like(traj)
-        g[:, 1:-1] = (vel[:, :-1] - vel[:, 1:]) / dt
-        return cost, None, g
+        out = TermEvaluation(0.5 * vel.pow(2).sum((1, 2)) / dt)
+        if order >= 1:
+            g = torch.zeros_like(traj)
+            g[:, 1:-1] = (vel[:, :-1] - vel[:, 1:]) / dt
+            out.joint_gradient = g
+        if order >= 2:
+            out.curvature = _difference_band(traj.shape[1], traj.shape[2], traj, 1.0 / dt)
+        return out
 
 
 class DemonstrationCost(CostTerm):
-    """c_demo = ½∫ x̃ₑᵀ Σₑ⁻¹ x̃ₑ dt (eq. 12), x̃ₑ = xₑ(t) − μₑ(t); gradient Jᵀ Σₑ⁻¹ x̃ₑ (eq. 13).
+    """c_demo = ½∫ x̃ₑᵀ Σₑ⁻¹ x̃ₑ dt (eq. 12), x̃ₑ = xₑ(t) − μₑ(t); gradient Jᵀ Σₑ⁻¹ x̃ₑ (eq. 13);
+    Gauss–Newton curvature JᵀΣₑ⁻¹J per waypoint (block diagonal).
 
     ``mean`` (B, N, P) and ``precision`` (B, N, P, P) (B may be 1) come from
     :meth:`tgo.TrajectoryDistribution.condition`."""
@@ -177,19 +332,22 @@ class DemonstrationCost(CostTerm):
         self.mean = mean
         self.precision = precision
 
-    def evaluate(self, tk, grad=True):
+    def evaluate(self, tk, order=1):
         x = tk.ee  # (B, N, P)
         if x.shape[1] != self.mean.shape[1]:
             raise ValueError(f"demonstration cost: expected {self.mean.shape[1]} waypoints, got {x.shape[1]}")
         err = x - self.mean.to(x)
         prec = self.precision.to(x)
         perr = (prec @ err[..., None]).squeeze(-1)  # (B, N, P)
-        cost = 0.5 * (err * perr).sum((1, 2)) * tk.dt
-        if not grad:
-            return cost, None, None
-        pg = tk.state.positions.new_zeros(tk.state.positions.shape)  # (B, Nf, K, P)
-        pg[:, :: tk.subsamples, 0] = perr * tk.dt
-        return cost, pg, None
+        out = TermEvaluation(0.5 * (err * perr).sum((1, 2)) * tk.dt)
+        if order >= 1:
+            pg = tk.point_zeros()  # (B, Nf, K, P)
+            pg[:, :: tk.subsamples, 0] = perr * tk.dt
+            out.point_gradient = pg
+        if order >= 2:
+            J = tk.waypoint_jacobian(0)  # (B, N, P, D)
+            out.curvature = (J.transpose(-1, -2) @ (prec * tk.dt) @ J)[:, None]  # (B, 1, N, D, D)
+        return out
 
 
 def local_collision_cost(d: Tensor, margin: Tensor) -> tuple[Tensor, Tensor]:
@@ -207,7 +365,15 @@ def local_collision_cost(d: Tensor, margin: Tensor) -> tuple[Tensor, Tensor]:
     return c, dc
 
 
-OBSTACLE_GRADIENTS = ("functional", "exact")
+def collision_curvature(d: Tensor, margin: Tensor) -> Tensor:
+    """The Gauss–Newton curvature of eq. 16's local cost along d, from writing c = ½r²:
+    (c′)²/(2c) = 1/m inside the margin (0 < d < m, where it is c″ exactly), 1/(m − 2d) in
+    penetration (d ≤ 0, continuous at d = 0, where c itself is linear) and 0 beyond the margin."""
+    m = margin
+    return torch.where(d < m, 1.0 / (m - 2 * d.clamp_max(0)), torch.zeros_like(d))
+
+
+OBSTACLE_GRADIENTS = ("exact", "functional")
 
 
 class ObstacleCost(CostTerm):
@@ -218,19 +384,23 @@ class ObstacleCost(CostTerm):
     The cost is evaluated on the trajectory upsampled ``subsamples`` times, so obstacles are
     seen between waypoints as well. ``margin`` is a float or a tensor (B, N, U) of per-waypoint,
     per-body-point margins (the paper's ε·σ_u^max(t), floored by a minimum margin); it is
-    interpolated to the fine samples. The analytic gradient is eq. 17-18 (CHOMP's workspace
-    functional gradient) at every fine sample, with ẋ and ẍ from central differences, mapped
-    to the waypoints through Jᵀ and the upsampling's adjoint (``gradient="functional"``). With
-    ``gradient="exact"`` it is instead the exact gradient of the discretized cost above (the
-    velocity stencil's adjoint replaces the curvature term; the two agree as the sampling is
-    refined, since Dᵀ(c·v̂) → −d/dt(c·v̂) = −‖ẋ‖(v̂v̂ᵀ∇c + c·κ)); it equals autograd to round-off,
-    so a line search on the discrete cost always sees a descent direction."""
+    interpolated to the fine samples.
+
+    Gradient: with ``gradient="exact"`` (the default) the exact gradient of the discretized
+    cost above (it equals autograd to round-off, so a step acceptance test on this cost always
+    sees a descent direction); with ``gradient="functional"`` eq. 17-18 (CHOMP's workspace
+    functional gradient) at every fine sample, with ẋ and ẍ from central differences. The two
+    agree as the sampling is refined, since Dᵀ(c·v̂) → −d/dt(c·v̂) = −‖ẋ‖(v̂v̂ᵀ∇c + c·κ).
+
+    Curvature: ½h·‖ẋ_u‖·c̃(d)·(J_uᵀ∇d)(J_uᵀ∇d)ᵀ per sample and body sphere, with c̃ of
+    :func:`collision_curvature` and the speed held fixed (Gauss–Newton), mapped to the
+    waypoints through the sub-sample interpolation (block tridiagonal)."""
 
     name = "obs"
     batched = ("scene", "margin")
 
     def __init__(self, robot: Robot, scene: Scene, margin: Tensor | float, subsamples: int = 4,
-                 gradient: str = "functional"):
+                 gradient: str = "exact"):
         super().__init__(robot, subsamples)
         if scene.dim != robot.task_dim:
             raise ValueError(f"obstacle cost: scene is {scene.dim}-D but robot '{robot.name}' works in {robot.task_dim}-D")
@@ -240,20 +410,20 @@ class ObstacleCost(CostTerm):
         self.margin = margin
         self.gradient = gradient
 
-    def _margin(self, like: Tensor, num_waypoints: int) -> Tensor:
+    def _margin(self, like: Tensor, num_waypoints: int, subsamples: int) -> Tensor:
         m = self.margin
         if not isinstance(m, Tensor):
             return like.new_full((1, 1, 1), float(m))
         m = m.to(like)
         if m.ndim == 3 and m.shape[1] == num_waypoints:
-            m = upsample(m, self.subsamples) if self.subsamples > 1 else m
+            m = upsample(m, subsamples) if subsamples > 1 else m
         return m.clamp_min(1e-6)
 
-    def evaluate(self, tk, grad=True):
+    def evaluate(self, tk, order=1):
         x = tk.body  # (B, Nf, U, P)
         B, Nf = x.shape[:2]
         h = tk.dt / tk.subsamples
-        m = self._margin(x, tk.traj.shape[1])
+        m = self._margin(x, tk.traj.shape[1], tk.subsamples)
         sd, sd_grad = self.scene.signed_distance(x)  # (B', Nf, U), (B', Nf, U, P)
         d = sd - self.robot.radii(x)
         c, dc = local_collision_cost(d, m)
@@ -262,23 +432,35 @@ class ObstacleCost(CostTerm):
         vel[:, 0] = (x[:, 1] - x[:, 0]) / h
         vel[:, -1] = (x[:, -1] - x[:, -2]) / h
         speed = torch.hypot(torch.linalg.vector_norm(vel, dim=-1), vel.new_tensor(SPEED_EPS))  # (B, Nf, U)
-        cost = 0.5 * (c * speed).sum((1, 2)) * h
-        if not grad:
-            return cost, None, None
-        if self.gradient == "exact":
-            return cost, _exact_obstacle_gradient(x, sd_grad, c, dc, vel, speed, h), None
-        acc = torch.zeros_like(x)
-        acc[:, 1:-1] = (x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2]) / h**2
-        vhat = vel / speed[..., None]
+        out = TermEvaluation(0.5 * (c * speed).sum((1, 2)) * h)
+        if order >= 1:
+            if self.gradient == "exact":
+                out.point_gradient = _exact_obstacle_gradient(x, sd_grad, c, dc, vel, speed, h)
+            else:
+                out.point_gradient = _functional_obstacle_gradient(x, sd_grad, c, dc, vel, speed, h)
+        if order >= 2:
+            w = 0.5 * h * speed * collision_curvature(d, m)  # (B, Nf, U)
+            rows = tk.point_jacobian_products(sd_grad.expand(B, *sd_grad.shape[1:]), first=1)  # (B, Nf, U, D)
+            H = (rows * w[..., None]).transpose(-1, -2) @ rows  # (B, Nf, D, D)
+            out.curvature = tk.sample_curvature(H)
+        return out
 
-        def perp(v):  # (I − v̂v̂ᵀ) v
-            return v - vhat * (vhat * v).sum(-1, keepdim=True)
 
-        grad_c = dc[..., None] * sd_grad
-        kappa = perp(acc) / speed[..., None].pow(2)
-        g = 0.5 * h * speed[..., None] * (perp(grad_c) - c[..., None] * kappa)  # (B, Nf, U, P)
-        pg = torch.cat([torch.zeros_like(g[:, :, :1]), g], 2)  # end effector gets no obstacle gradient here
-        return cost, pg.expand(max(B, g.shape[0]), *pg.shape[1:]), None
+def _functional_obstacle_gradient(x, sd_grad, c, dc, vel, speed, h: float) -> Tensor:
+    """(B, Nf, K, P) point gradients (end effector 0) of eq. 17-18 at every fine sample."""
+    B = max(x.shape[0], sd_grad.shape[0])
+    acc = torch.zeros_like(x)
+    acc[:, 1:-1] = (x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2]) / h**2
+    vhat = vel / speed[..., None]
+
+    def perp(v):  # (I − v̂v̂ᵀ) v
+        return v - vhat * (vhat * v).sum(-1, keepdim=True)
+
+    grad_c = dc[..., None] * sd_grad
+    kappa = perp(acc) / speed[..., None].pow(2)
+    g = 0.5 * h * speed[..., None] * (perp(grad_c) - c[..., None] * kappa)  # (B, Nf, U, P)
+    pg = torch.cat([torch.zeros_like(g[:, :, :1]), g], 2)  # end effector gets no obstacle gradient here
+    return pg.expand(B, *pg.shape[1:])
 
 
 def _exact_obstacle_gradient(x, sd_grad, c, dc, vel, speed, h: float) -> Tensor:
@@ -354,17 +536,22 @@ def manipulability(state, grad: bool = True) -> tuple[Tensor, Tensor | None, Ten
 class ManipulabilityCost(CostTerm):
     """c_man = −∫ √det(J Jᵀ) dt (eq. 24, with JJᵀ instead of the paper's JᵀJ, which is
     singular for a redundant arm). Its gradient is analytic (:func:`manipulability`, from the
-    shared FK pass; ``gradient="autograd"`` differentiates a second FK pass instead) and is projected onto the
-    null space of the end-effector Jacobian, (I − J⁺J)∇c (eq. 25), so it does not move the
-    end effector to first order."""
+    shared FK pass; ``gradient="autograd"`` differentiates a second FK pass instead). With
+    ``project=True`` it is projected onto the null space of the end-effector Jacobian,
+    (I − J⁺J)∇c (eq. 25), so it does not move the end effector to first order; that direction
+    is not the gradient of this cost, so the planner projects only with the paper's functional
+    gradients (``gradient: functional``). Its curvature is zero (None): the step along it is
+    set by the other terms' curvature and the damping, and the demonstration term's JᵀΣ⁻¹J
+    keeps it out of the end effector's way, as the projection does."""
 
     name = "man"
 
-    def __init__(self, robot: Robot, gradient: str = "analytic"):
+    def __init__(self, robot: Robot, gradient: str = "analytic", project: bool = False):
         super().__init__(robot, 1)
         if gradient not in ("analytic", "autograd"):
             raise ValueError(f"manipulability cost: expected gradient 'analytic' or 'autograd', got '{gradient}'")
         self.gradient = gradient
+        self.project = bool(project)
 
     def _cost(self, traj: Tensor) -> tuple[Tensor, Tensor]:
         st = self.robot.kinematics(traj, validate=False)
@@ -372,12 +559,9 @@ class ManipulabilityCost(CostTerm):
         man = torch.sqrt(torch.linalg.det(J @ J.transpose(-1, -2)).clamp_min(0) + MANIP_EPS)
         return -man.sum(1) * time_step(traj.shape[1]), J
 
-    def forward(self, traj):
-        return self._cost(traj)[0]
-
-    def evaluate(self, tk, grad=True):
+    def evaluate(self, tk, order=1):
         dt = time_step(tk.traj.shape[1])
-        if self.gradient == "autograd" and grad:
+        if self.gradient == "autograd" and order >= 1:
             with torch.enable_grad():
                 q = tk.traj.detach().requires_grad_(True)
                 cost, J = self._cost(q)
@@ -385,11 +569,12 @@ class ManipulabilityCost(CostTerm):
             cost, J = cost.detach(), J.detach()
         else:
             st = tk.state.every(tk.subsamples) if tk.state is not None else self.robot.kinematics(tk.traj, validate=False)
-            man, dman, J = manipulability(st, grad)
+            man, dman, J = manipulability(st, order >= 1)
             cost = -man.sum(1) * dt
-            if not grad:
-                return cost, None, None
+            if order == 0:
+                return TermEvaluation(cost)
             g = -dman * dt
-        null = torch.eye(J.shape[-1], dtype=J.dtype, device=J.device) - torch.linalg.pinv(J) @ J  # (B, N, D, D)
-        g = (null @ g[..., None]).squeeze(-1)
-        return cost, None, _zero_ends(g)
+        if self.project:
+            null = torch.eye(J.shape[-1], dtype=J.dtype, device=J.device) - torch.linalg.pinv(J) @ J  # (B, N, D, D)
+            g = (null @ g[..., None]).squeeze(-1)
+        return TermEvaluation(cost, joint_gradient=_zero_ends(g))

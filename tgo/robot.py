@@ -578,6 +578,36 @@ class KinematicState:
         out = torch.where(r["is_revolute"], rev, pris)
         return out.reshape(*self.batch_shape, -1)
 
+    def point_vjp(self, point_vectors: Tensor, first: int = 0) -> Tensor:
+        """J_kᵀ a_k for every point separately (not summed): task-space vectors ``point_vectors``
+        (..., K', P) on the points ``first .. first+K'-1`` -> (..., K', D), without forming the
+        Jacobians. These are the rows of a residual's joint-space Jacobian, from which a
+        Gauss–Newton curvature Σ_k w_k (J_kᵀ a_k)(J_kᵀ a_k)ᵀ is built.
+
+        For a revolute joint j (axis z_j through o_j), a_k · (z_j × (p_k − o_j)) =
+        z_j · (p_k × a_k) − (z_j × o_j) · a_k; for a prismatic one z_j · a_k. With the per-point
+        [a_k, p_k × a_k] (Bf, K', 6) and the per-joint screw columns (Bf, 6, D) this is one
+        batched matrix product, masked by the point-joint ancestry."""
+        r = self.robot._consts(self.points_world)
+        K = point_vectors.shape[-2]
+        pts = slice(first, first + K)
+        Bf = self.points_world.shape[1]
+        a = point_vectors.reshape(Bf, K, point_vectors.shape[-1])
+        if a.shape[-1] != 3 or self.robot.task_axes != (0, 1, 2):
+            a3 = a.new_zeros(Bf, K, 3)
+            a3[..., r["task_axes"]] = a
+            a = a3
+        p = self.points_world[pts].transpose(0, 1)  # (Bf, K', 3)
+        six = torch.cat([a, torch.linalg.cross(p, a, dim=-1)], -1)  # (Bf, K', 6)
+        z = self.joint_axes.transpose(0, 1)  # (Bf, D, 3)
+        o = self.joint_origins.transpose(0, 1)
+        rev = r["is_revolute"][None, :, None]
+        top = torch.where(rev, -torch.linalg.cross(z, o, dim=-1), z)  # (Bf, D, 3): multiplies a
+        bottom = torch.where(rev, z, torch.zeros_like(z))  # multiplies p × a
+        screws = torch.cat([top, bottom], -1).transpose(1, 2)  # (Bf, 6, D)
+        out = (six @ screws) * r["point_mask"][pts]  # (Bf, K', D)
+        return out.reshape(*self.batch_shape, K, -1)
+
 
 class Robot:
     """A kinematic chain from a URDF with an end effector and body spheres.

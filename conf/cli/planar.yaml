@@ -1,8 +1,9 @@
 # Planner settings for `tgo plan --config conf/cli/planar.yaml` on the planar 3-link arm: those
 # of the planar experiment (conf/planar.yaml, conf/weights/planar.yaml).
 method: tgo
+step: lm                 # lm (Levenberg–Marquardt damped by the metric) | covariant (eq. 30)
 iterations: 200
-step_size: 1.0
 max_backtracks: 12
 weights: {smooth: 1.0, obs: 1000.0, demo: 0.01, man: 0.0}
-trials_per_round: 2      # line-search step sizes per call: the same plan, faster for one problem
+gradient: exact          # exact | functional (eqs. 17, 25) | autograd
+trials_per_round: 2      # covariant only: line-search step sizes per call (the same plan, faster for one problem)

@@ -13,6 +13,10 @@ with a key per item (units in the key names):
   also the bare kernel ratio (FK + Jᵀg);
 * ``banded_solve``: the planner's banded Cholesky (factor + solve) against a dense solve of the
   same metric, at N = ``banded_n`` and B = ``banded_batch``, with the largest relative difference;
+* ``block_banded_solve``: the block-banded Cholesky (block cyclic reduction, factor + solve) of
+  normal equations shaped like a second-order step's (``block_banded_n`` waypoints of
+  ``block_banded_dof`` joints, block tridiagonal) against dense solves, for every B in
+  ``block_banded_batch_sizes``;
 * ``kernel_overhead``: the bare kinematics kernel (one FK pass and one Jᵀg over the same
   fine samples) against the time of one planner iteration, for B = ``pk_batch``;
 * ``memory``: peak RSS of a fresh process that plans the largest batch, and of this process;
@@ -39,7 +43,7 @@ from torch import Tensor
 
 import pytorch_kinematics as pk
 
-from ..banded import BandedCholesky, banded_to_dense
+from ..banded import BandedCholesky, BlockBandedCholesky, banded_to_dense, block_banded_to_dense
 from ..planner import Planner, PlannerConfig, Weights, metric_band
 from ..robot import KinematicState, Robot
 from ..scene import Scene
@@ -257,6 +261,70 @@ def bench_banded(n: int, B: int, D: int, repeats: int, dtype, device) -> dict:
     }
 
 
+def bench_block_banded(n: int, D: int, batch_sizes, repeats: int, dtype, device) -> dict:
+    """Block-tridiagonal SPD systems shaped like a trajectory optimizer's normal equations (n
+    waypoints of D joints: a first-difference stencil ⊗ I/dt plus random PSD terms coupling
+    neighbouring waypoints, one right-hand side), solved by the block-banded Cholesky (factor +
+    solve, ``check=False``) against a dense ``torch.linalg.cholesky`` + ``torch.cholesky_solve``
+    and ``torch.linalg.solve`` (one matrix at a time, pytorch#142815) on the same matrices; per B
+    the median times, the speed-ups and the largest relative difference to the dense solves."""
+    out: dict = {}
+    for B in batch_sizes:
+        gen = torch.Generator().manual_seed(B)
+        dt = 1.0 / (n + 1)
+        eye = torch.eye(D, dtype=torch.float64)
+        V = 0.3 * torch.randn(B, n, 2, D, 3, generator=gen, dtype=torch.float64)  # per waypoint pair (i, i-1)
+        band = torch.zeros(B, 2, n, D, D, dtype=torch.float64)  # (B, b+1, n, D, D), b = 1
+        band[:, 0] = 2 / dt * eye + V[:, :, 0] @ V[:, :, 0].mT
+        band[:, 0, :-1] += V[:, 1:, 1] @ V[:, 1:, 1].mT
+        band[:, 1, 1:] = -1 / dt * eye + V[:, 1:, 0] @ V[:, 1:, 1].mT
+        band = band.to(dtype=dtype, device=device)
+        rhs = torch.randn(B, n, D, generator=gen, dtype=torch.float64).to(dtype=dtype, device=device)
+        dense = block_banded_to_dense(band)  # (B, nD, nD)
+        flat = rhs.reshape(B, n * D, 1)
+        res: dict = {}
+
+        def factor():
+            res["chol"] = BlockBandedCholesky(band, check=False)
+            _sync(device)
+
+        def solve():
+            res["x"] = res["chol"].solve(rhs)
+            _sync(device)
+
+        def factor_solve():
+            res["x"] = BlockBandedCholesky(band, check=False).solve(rhs)
+            _sync(device)
+
+        def dense_chol():
+            res["z"] = torch.cholesky_solve(flat, torch.linalg.cholesky(dense)).reshape(B, n, D)
+            _sync(device)
+
+        def dense_lu():
+            res["y"] = torch.stack([torch.linalg.solve(dense[b], flat[b]) for b in range(B)]).reshape(B, n, D)
+            _sync(device)
+
+        t_factor = statistics.median(timeit(factor, repeats))
+        t_solve = statistics.median(timeit(solve, repeats))
+        t_block = statistics.median(timeit(factor_solve, repeats))
+        t_chol = statistics.median(timeit(dense_chol, repeats))
+        t_lu = statistics.median(timeit(dense_lu, max(1, repeats // 2)))
+
+        def rel(a, b):  # largest over the batch of ‖a - b‖ / ‖b‖
+            return float(((a - b).flatten(1).norm(dim=1) / b.flatten(1).norm(dim=1)).max())
+
+        out[f"B{B}"] = {
+            "B": B, "N": n, "dof": D,
+            "block_factor_solve_ms": 1e3 * t_block, "block_factor_ms": 1e3 * t_factor, "block_solve_ms": 1e3 * t_solve,
+            "dense_cholesky_ms": 1e3 * t_chol, "dense_linalg_solve_ms": 1e3 * t_lu,
+            "speedup_vs_dense_cholesky": t_chol / t_block, "speedup_vs_linalg_solve": t_lu / t_block,
+            "max_rel_diff_vs_dense_cholesky": rel(res["x"], res["z"]),
+            "max_rel_diff_vs_linalg_solve": rel(res["x"], res["y"]),
+            "all_spd": bool(res["chol"].ok.all()),
+        }
+    return out
+
+
 def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
 
@@ -347,6 +415,11 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
     progress("banded_solve")
     out["banded_solve"] = bench_banded(int(cfg.banded_n), int(cfg.quick_banded_batch if quick else cfg.banded_batch),
                                        robot.dof, repeats, dtype, device)
+
+    progress("block_banded_solve")
+    block_sizes = cfg.quick_block_banded_batch_sizes if quick else cfg.block_banded_batch_sizes
+    out["block_banded_solve"] = bench_block_banded(int(cfg.block_banded_n), int(cfg.block_banded_dof),
+                                                   [int(B) for B in block_sizes], repeats, dtype, device)
 
     progress("memory")
     big = max(sizes)
@@ -448,6 +521,10 @@ def summary(result: dict) -> str:
     lines.append(f"banded solve: {b['speedup_solve_vs_linalg_solve']:.1f}x vs torch.linalg.solve "
                  f"({b['speedup_factor_and_solve_vs_linalg_solve']:.1f}x with the factorization), "
                  f"rel diff {b['max_rel_diff_vs_linalg_solve']:.1e}")
+    for k, v in result.get("block_banded_solve", {}).items():
+        lines.append(f"block-banded solve {k}: {v['speedup_vs_dense_cholesky']:.1f}x vs dense Cholesky, "
+                     f"{v['speedup_vs_linalg_solve']:.1f}x vs torch.linalg.solve (factor + solve "
+                     f"{v['block_factor_solve_ms']:.2f} ms), rel diff {v['max_rel_diff_vs_linalg_solve']:.1e}")
     m = result["memory"]["largest_batch"]
     lines.append(f"memory: B={m['B']} peak RSS {m.get('peak_rss_mb', float('nan')):.0f} MB")
     for k, v in result["bookshelf"].items():

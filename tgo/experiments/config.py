@@ -17,6 +17,7 @@ __all__ = [
     "SceneKind",
     "SigmaName",
     "GradientName",
+    "StepName",
     "PlannerGroup",
     "SceneConfig",
     "RobotConfig",
@@ -47,9 +48,14 @@ class SigmaName(enum.Enum):
 
 
 class GradientName(enum.Enum):
-    analytic = "analytic"
     exact = "exact"
+    functional = "functional"
     autograd = "autograd"
+
+
+class StepName(enum.Enum):
+    lm = "lm"
+    covariant = "covariant"
 
 
 @dataclasses.dataclass
@@ -91,7 +97,14 @@ class WeightsConfig:
 
 @dataclasses.dataclass
 class OptimizerConfig:
+    """The step and stopping settings of :class:`tgo.PlannerConfig` (same names, same meaning)."""
+
+    step: StepName = StepName.lm
     iterations: int = 200
+    damping: float = 1.0
+    min_damping: float = 1e-6
+    max_damping: float = 1e10
+    accept_ratio: float = 1e-4
     step_size: float = 1.0
     max_step_size: float = 1.0
     step_growth: float = 2.0
@@ -99,9 +112,10 @@ class OptimizerConfig:
     max_backtracks: int = 12
     armijo: float = 1e-4
     tolerance: float = 1e-6
+    gradient_tolerance: float = 1e-4
     subsamples: int = 4
     check_resolution: int = 10
-    gradient: GradientName = GradientName.analytic
+    gradient: GradientName = GradientName.exact
     limit_iterations: int = 10
     trials_per_round: int = 1
 

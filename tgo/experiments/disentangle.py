@@ -677,22 +677,7 @@ def _plan_batches(robot, cfg_planner, init, scene_list, cond, batch: int, record
         e = min(B, s + batch)
         scene = scene_list[0].scene if len(scene_list) == 1 else Scene.stack([sd.scene for sd in scene_list[s:e]])
         parts.append(Planner(robot, cfg_planner).plan(init[s:e], scene, cond[s:e], record=record))
-    if len(parts) == 1:
-        return parts[0]
-    T = max(p.cost.shape[1] for p in parts)
-
-    def pad(h):  # repeat the last value up to T columns
-        return torch.cat([h, h[:, -1:].expand(h.shape[0], T - h.shape[1], *h.shape[2:])], 1) if h.shape[1] < T else h
-
-    cat = lambda f: torch.cat([f(p) for p in parts], 0)
-    return PlanResult(
-        trajectory=cat(lambda p: p.trajectory), initial=cat(lambda p: p.initial), cost=cat(lambda p: pad(p.cost)),
-        costs={k: torch.cat([pad(p.costs[k]) for p in parts], 0) for k in parts[0].costs},
-        iterations=cat(lambda p: p.iterations), converged=cat(lambda p: p.converged),
-        collision_free=cat(lambda p: p.collision_free), min_clearance=cat(lambda p: p.min_clearance),
-        within_limits=cat(lambda p: p.within_limits), method=parts[0].method, history=None,
-        backed_off=cat(lambda p: p.backed_off),
-    )
+    return PlanResult.concat(parts)
 
 
 def run(cfg, out: Path, progress: bool = True) -> dict:

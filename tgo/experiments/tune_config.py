@@ -12,7 +12,7 @@ import dataclasses
 import enum
 from typing import Optional
 
-from .config import GradientName
+from .config import GradientName, StepName
 
 __all__ = ["SpaceName", "WeightName", "BoundsConfig", "TunePlannerConfig", "TuneConfig", "register", "tuning_config"]
 
@@ -43,8 +43,10 @@ class BoundsConfig:
 class TunePlannerConfig:
     """Overrides of the avoidance set's planner settings; null = the set's own value."""
 
+    step: Optional[StepName] = None
     iterations: Optional[int] = None
     tolerance: Optional[float] = None
+    gradient_tolerance: Optional[float] = None
     subsamples: Optional[int] = None
     gradient: Optional[GradientName] = None
     max_backtracks: Optional[int] = None
