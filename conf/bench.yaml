@@ -28,7 +28,8 @@ waypoints: 64
 iterations: 100          # single_plan; tolerance 0: every plan runs exactly this many iterations (unless its line search fails)
 batched_iterations: 20   # batched, pk_ratio, kernel_overhead, memory (throughput per iteration does not depend on it)
 obstacles: 20            # spheres per problem
-method: tgo              # no demonstrations here, so tgo's metric is KᵀK (W = I)
+method: chomp            # no demonstrations here (tgo plans only with a guide)
+step: covariant          # the throughput items time a fixed number of covariant iterations (eq. 30)
 weights: [1.0, 1000.0, 0.0, 0.0]
 step_size: 1.0e-3
 max_backtracks: 20
@@ -36,6 +37,16 @@ subsamples: 1
 gradient: exact
 trials_per_round: 2         # single_plan: line-search step sizes per call (the same plan, fewer calls)
 batched_trials_per_round: 1 # batched, pk_ratio, kernel_overhead, memory: large batches are compute-bound
+
+# time to a converged plan, the LM step against the covariant step (eq. 30), on the experiments'
+# own problems and settings (each case also uses its experiment's weights and stopping criterion)
+convergence:
+  cases: [planar_early, planar_late, planar_random, panda_mid]
+  quick_cases: [planar_early, planar_late]
+  methods: [tgo, chomp]
+  covariant_iterations: 5000   # the covariant step's budget (it may stall or stop at it)
+  quick_covariant_iterations: 300
+  repeats: 3                   # LM plans per case (the median is reported); the covariant plan runs once
 
 bookshelf: null          # MotionBenchMaker YAML; null = tgo/data/motionbenchmaker/bookshelf_small_panda.yaml
 bookshelf_planner:
@@ -47,6 +58,7 @@ bookshelf_planner:
   max_backtracks: 12
   subsamples: 2
   gradient: exact
+  step: lm               # the default step; each plan stops when it converges
   seeds: 4               # multi-seed runs: seed 0 = the straight line, 3 smooth perturbations
   seed_scale: 0.3        # rad, largest perturbation per joint
   check_every: 5         # anytime: stop a problem once a seed is feasible (checked every 5 iterations)

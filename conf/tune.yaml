@@ -16,8 +16,8 @@ bounds:              # (lo, hi), searched in log10 space
   obs: [30.0, 3000.0]
   demo: [0.005, 0.5]
   man: [0.003, 0.3]
-popsize: 6           # candidates per generation: one batched plan of popsize x 4 problems
-generations: 15
+popsize: 10          # candidates per generation: one batched plan of popsize x 4 problems
+generations: 20
 sigma0: 0.25         # initial step, in units of the normalized log box [0, 1]^3
 seed: 1              # >= 1 (cma treats 0 as random)
 init: null           # [smooth, obs, demo, man] to start from; null = random in the box (from seed)

@@ -13,7 +13,8 @@ import tgo
 from tgo.experiments.bench import PkPathRobot, bench_banded, panda_problems
 
 ROOT = Path(__file__).resolve().parents[1]
-ITEMS = ("single_plan", "batched", "pk_ratio", "banded_solve", "kernel_overhead", "memory", "bookshelf")
+ITEMS = ("single_plan", "batched", "pk_ratio", "banded_solve", "block_banded_solve", "kernel_overhead", "convergence",
+         "memory", "bookshelf")
 
 
 def test_pk_path_robot_matches_tgo_kinematics():
@@ -51,7 +52,7 @@ def test_bench_script_writes_every_item(tmp_path):
     args = [sys.executable, str(ROOT / "scripts" / "bench.py"), "quick=true", "threads=1", f"out={out}",
             f"hydra.run.dir={tmp_path / 'run'}", "quick_batch_sizes=[1,2]", "quick_pk_batch=2", "iterations=3",
             "quick_repeats=1", "batched_iterations=3", "quick_banded_batch=4", "banded_n=32", "quick_bookshelf_iterations=3",
-            "bookshelf_planner.seeds=2"]
+            "bookshelf_planner.seeds=2", "convergence.quick_covariant_iterations=30", "convergence.repeats=1"]
     proc = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads(out.read_text())
@@ -62,5 +63,10 @@ def test_bench_script_writes_every_item(tmp_path):
     assert all(v["waypoint_iters_per_s"] > 0 for v in data["batched"].values())
     assert data["pk_ratio"]["plan_speedup"] > 0 and data["kernel_overhead"]["overhead"] > 0
     assert data["memory"]["largest_batch"]["peak_rss_mb"] > 0
+    conv = data["convergence"]
+    assert set(conv) == {"planar_early_tgo", "planar_early_chomp", "planar_late_tgo", "planar_late_chomp"}
+    for row in conv.values():
+        assert row["lm"]["status_counts"] == {"converged": 1} and row["covariant"]["budget_iterations"] == 30
+        assert row["speedup"] > 0 and row["final_cost_ratio_covariant_over_lm"] > 0
     shelf = {k: v for k, v in data["bookshelf"].items() if k != "settings"}
     assert shelf and all(v["of"] == 5 for v in shelf.values())

@@ -1,7 +1,8 @@
 """Tests of the CMA-ES weight tuning (tgo.tuning, scripts/tune.py, the shipped avoidance set).
 
-The fast tests plan with a few iterations of the analytic planner on the shipped avoidance set;
-the Fit criterion (from random weights, 3 seeds, L(θ̂) <= 1.1·L(θ*)) is ``slow``."""
+The fast tests plan with a few iterations of the planner on the shipped avoidance set; the Fit
+and Generalisation criteria (from random weights, 5 seeds, L(θ̂) <= 1.1·L(θ*) on the training and
+on the held-out scenes) are ``slow``."""
 
 from __future__ import annotations
 
@@ -332,12 +333,17 @@ def assert_close_tree(a, b, path="settings"):
 
 # ------------------------------------------------------------------ the Fit criterion
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
 def test_fit_from_random_weights(data, robot, seed):
     torch.set_num_threads(1)
     train = data.subset("train")
     obj = Objective(robot, data.planner_config(), data.guide(robot), train.demos, train.scenes())
     star = obj.evaluate([data.theta_star]).L[0]
-    res = tune(obj, TuningConfig(seed=seed), progress=False)  # the defaults: popsize 6, 15 generations
+    res = tune(obj, TuningConfig(seed=seed), progress=False)  # the defaults: popsize 10, 20 generations
     assert res.penalties == 0
     assert res.best_L <= 1.1 * star, (res.best_L / star, res.theta_best)
+    # Generalisation: the tuned weights on the held-out scenes, against the expert's own
+    held = data.subset("heldout")
+    hobj = Objective(robot, data.planner_config(), data.guide(robot), held.demos, held.scenes())
+    ratio = hobj.evaluate([res.theta_best, data.theta_star]).L
+    assert ratio[0] <= 1.1 * ratio[1], (ratio[0] / ratio[1], res.theta_best)

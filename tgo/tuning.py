@@ -43,7 +43,7 @@ Example::
     robot = tgo.Robot.builtin(data.robot)
     train = data.subset("train")
     objective = Objective(robot, data.planner_config(), data.guide(robot), train.demos, train.scenes(), space="ee")
-    result = tune(objective, TuningConfig(seed=1), checkpoint="tune.json")   # popsize 6, 15 generations
+    result = tune(objective, TuningConfig(seed=1), checkpoint="tune.json")   # popsize 10, 20 generations
     result.theta_best, result.best_L, result.L_history, result.penalties, result.wall_time_s
     objective.evaluate([data.theta_star]).L       # L(θ*), the expert's own weights, for comparison
 """
@@ -435,8 +435,8 @@ class TuningConfig:
     fixed: str = "smooth"
     fixed_value: float = 1.0
     bounds: Mapping[str, Sequence[float]] = dataclasses.field(default_factory=lambda: dict(DEFAULT_BOUNDS))
-    popsize: int = 6
-    generations: int = 15
+    popsize: int = 10
+    generations: int = 20
     sigma0: float = 0.25
     seed: int = 1
     init: Any = "random"

@@ -168,7 +168,8 @@ def panda_problems(robot: Robot, B: int, N: int, num_obstacles: int, seed: int =
 
 def _planner(cfg, robot: Robot, iterations: int | None = None, trials: int | None = None) -> Planner:
     return Planner(robot, PlannerConfig(
-        method=cfg.method, weights=Weights(*cfg.weights), iterations=int(iterations or cfg.iterations), tolerance=0.0,
+        method=cfg.method, step=cfg.step, weights=Weights(*cfg.weights), iterations=int(iterations or cfg.iterations),
+        tolerance=0.0,
         step_size=cfg.step_size, max_backtracks=cfg.max_backtracks, subsamples=cfg.subsamples,
         gradient=cfg.gradient, trials_per_round=int(trials or cfg.get("batched_trials_per_round", 1)),
     ))
@@ -358,6 +359,89 @@ def _plain(cfg) -> dict:
     return dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else dict(cfg)
 
 
+def _timed_plan(planner: Planner, init: Tensor, scene: Scene, guide, device) -> tuple:
+    """One plan and the wall time (s) at every pass of its loop (a callback timestamps them)."""
+    stamps = []
+    t0 = time.perf_counter()
+
+    def tick(i, cost, active):
+        _sync(device)
+        stamps.append(time.perf_counter() - t0)
+
+    r = planner.plan(init, scene, guide, callback=tick)
+    _sync(device)
+    return r, [0.0] + stamps, time.perf_counter() - t0
+
+
+def convergence_cases(names, dtype, device) -> dict:
+    """The problems of the convergence item, by name: the planar experiment's ``early`` and
+    ``late`` scenes (one problem each) and ``random`` (its 100 scenes in one batch), and the
+    Panda experiment's ``mid`` scene, each with the experiment's own planner settings."""
+    from . import disentangle, planar
+    from .config import PlanarConfig, compose
+    from .disentangle_config import DisentangleConfig
+
+    out = {}
+    for name in names:
+        if name.startswith("planar_"):
+            cfg = compose(PlanarConfig, "planar", {"scene": name.split("_", 1)[1]})
+            robot = Robot.builtin(cfg.robot.name)
+            _, _, guide, scene, _, init = planar.build_problems(cfg, robot, dtype, device)
+        elif name.startswith("panda_"):
+            cfg = compose(DisentangleConfig, "disentangle", {"panda_scene": name.split("_", 1)[1]})
+            robot = Robot.builtin("panda", finger_opening=cfg.finger_opening)
+            g, _, scenes, init = disentangle.build_problems(cfg, robot, dtype, device)
+            guide, scene = g.cond.to(device=device), scenes[0].scene.to(device=device, dtype=dtype)
+        else:
+            raise ValueError(f"bench: unknown convergence case '{name}', expected planar_<scene> or panda_<scene>")
+        out[name] = (cfg, robot, guide, scene, init)
+    return out
+
+
+def bench_convergence(cases: dict, methods, covariant_iterations: int, repeats: int, device) -> dict:
+    """Time to a converged plan: the LM step against the paper's covariant step (eq. 30) on the
+    same problems, with the same cost, settings and stopping criterion. For each case and
+    method: median wall time of the LM plan over ``repeats``, one covariant plan with a budget
+    of ``covariant_iterations``, their statuses, iterations, evaluations and final costs, the
+    speed-up (covariant time / LM time), the final-cost ratio, and the time the covariant step
+    took to come within 1 % of the LM plan's final cost (None if it never did)."""
+    import dataclasses as dc
+
+    from .config import planner_config
+
+    results: dict = {}
+    for name, (cfg, robot, guide, scene, init) in cases.items():
+        for method in methods:
+            base = planner_config(cfg, method)
+            row = {"B": int(init.shape[0]), "N": int(init.shape[1]), "dof": int(init.shape[2])}
+            lm_times = []
+            for _ in range(repeats):
+                lm, _, wall = _timed_plan(Planner(robot, dc.replace(base, step="lm")), init, scene, guide, device)
+                lm_times.append(wall)
+            cov, stamps, cov_wall = _timed_plan(Planner(robot, dc.replace(base, step="covariant", iterations=covariant_iterations)),
+                                                init, scene, guide, device)
+            c_lm, c_cov = lm.cost[:, -1].double(), cov.cost.double()  # (B,), (B, T+1)
+            within = (c_cov.sum(0) <= 1.01 * c_lm.sum()).nonzero()  # the batch's total cost, pass by pass
+            reach = float(stamps[int(within[0])]) if within.numel() else None
+            for step, r, t in (("lm", lm, statistics.median(lm_times)), ("covariant", cov, cov_wall)):
+                names = r.status_names
+                row[step] = {
+                    "time_s": t, "status_counts": {s: names.count(s) for s in sorted(set(names))},
+                    "iterations_median": float(r.iterations.double().median()), "iterations_max": int(r.iterations.max()),
+                    "evaluations_median": float(r.evaluations.double().median()),
+                    "final_cost_sum": float(r.cost[:, -1].double().sum()),
+                    "collision_free_fraction": float(r.collision_free.double().mean()),
+                }
+            row["lm"]["repeats"] = repeats
+            row["covariant"]["budget_iterations"] = covariant_iterations
+            row["speedup"] = cov_wall / row["lm"]["time_s"]
+            row["final_cost_ratio_covariant_over_lm"] = row["covariant"]["final_cost_sum"] / row["lm"]["final_cost_sum"]
+            row["covariant_time_to_within_1pct_of_lm_s"] = reach
+            row["speedup_to_within_1pct"] = None if reach is None else reach / row["lm"]["time_s"]
+            results[f"{name}_{method}"] = row
+    return results
+
+
 def run(cfg, progress: Callable[[str], None] = print) -> dict:
     """All items of the benchmark for the composed config ``cfg`` (see ``conf/bench.yaml``)."""
     torch.set_num_threads(int(cfg.threads))
@@ -421,6 +505,13 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
     out["block_banded_solve"] = bench_block_banded(int(cfg.block_banded_n), int(cfg.block_banded_dof),
                                                    [int(B) for B in block_sizes], repeats, dtype, device)
 
+    progress("convergence")
+    conv = cfg.convergence
+    cases = convergence_cases(list(conv.quick_cases if quick else conv.cases), dtype, device)
+    out["convergence"] = bench_convergence(cases, list(conv.methods),
+                                           int(conv.quick_covariant_iterations if quick else conv.covariant_iterations),
+                                           int(conv.repeats), device)
+
     progress("memory")
     big = max(sizes)
     out["memory"] = {"largest_batch": memory_subprocess(big, cfg), "this_process_peak_rss_mb": _peak_rss_mb()}
@@ -449,8 +540,8 @@ def _evaluations_per_iteration(planner: Planner, init: Tensor, scene: Scene) -> 
 
 
 def bookshelf(cfg, robot: Robot, dtype, device, quick: bool) -> dict:
-    """Success and time per MotionBenchMaker problem: CHOMP and tgo (no demonstrations, so W = I),
-    from a straight line, with one seed (a plain plan) and with ``seeds`` seeds planned anytime
+    """Success and time per MotionBenchMaker problem: CHOMP (there are no demonstrations to guide
+    tgo), from a straight line, with one seed (a plain plan) and with ``seeds`` seeds planned anytime
     (feasibility checked every ``check_every`` iterations). ``goal_first`` plans to
     ``goal_ik[0]``, ``goal_clearest`` to the goal_ik with the largest body-sphere clearance."""
     from ..benchmarks import clamp_to_limits, clearest_goal, load_motionbenchmaker, straight_line, without_immobile_spheres
@@ -471,11 +562,11 @@ def bookshelf(cfg, robot: Robot, dtype, device, quick: bool) -> dict:
         g0 = robot.kinematics(prob.goal_ik[:1].to(robot.lower), validate=False).positions[:, 1:]
         d0, _ = prob.scene.to(dtype=g0.dtype).signed_distance(g0[None])
         goals[prob.name] = {"first": (0, float((d0[0] - robot.radii(g0)).min())), "clearest": (i, clearance)}
-    for method in ("chomp", "tgo"):
+    for method in ("chomp",):  # no demonstrations for these problems, so no tgo
         iterations = int(cfg.quick_bookshelf_iterations if quick else bs.iterations)
-        pcfg = PlannerConfig(method=method, weights=Weights(*bs.weights), iterations=iterations, step_size=bs.step_size,
-                             max_backtracks=bs.max_backtracks, subsamples=bs.subsamples, tolerance=bs.tolerance,
-                             gradient=bs.gradient)
+        pcfg = PlannerConfig(method=method, step=bs.step, weights=Weights(*bs.weights), iterations=iterations,
+                             step_size=bs.step_size, max_backtracks=bs.max_backtracks, subsamples=bs.subsamples,
+                             tolerance=bs.tolerance, gradient=bs.gradient)
         planner = Planner(robot, pcfg)
         for goal in (("clearest",) if quick else ("first", "clearest")):
             for seeds in (1, int(bs.seeds)):
@@ -525,6 +616,11 @@ def summary(result: dict) -> str:
         lines.append(f"block-banded solve {k}: {v['speedup_vs_dense_cholesky']:.1f}x vs dense Cholesky, "
                      f"{v['speedup_vs_linalg_solve']:.1f}x vs torch.linalg.solve (factor + solve "
                      f"{v['block_factor_solve_ms']:.2f} ms), rel diff {v['max_rel_diff_vs_linalg_solve']:.1e}")
+    for k, v in result.get("convergence", {}).items():
+        lines.append(f"convergence {k}: lm {v['lm']['time_s']:.2f} s ({v['lm']['iterations_median']:.0f} it, "
+                     f"{v['lm']['status_counts']}), covariant {v['covariant']['time_s']:.2f} s "
+                     f"({v['covariant']['iterations_median']:.0f} it, {v['covariant']['status_counts']}): "
+                     f"{v['speedup']:.1f}x, cost ratio {v['final_cost_ratio_covariant_over_lm']:.5f}")
     m = result["memory"]["largest_batch"]
     lines.append(f"memory: B={m['B']} peak RSS {m.get('peak_rss_mb', float('nan')):.0f} MB")
     for k, v in result["bookshelf"].items():

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+from pathlib import Path
 from typing import Optional
 
 from ..planner import PlannerConfig, Weights
@@ -28,6 +29,8 @@ __all__ = [
     "PlanarConfig",
     "register",
     "planner_config",
+    "compose",
+    "CONF_DIR",
 ]
 
 
@@ -170,6 +173,36 @@ def register() -> None:
     cs.store(group="scene", name="scene_schema", node=SceneConfig)
     cs.store(group="robot", name="robot_schema", node=RobotConfig)
     cs.store(group="weights", name="weights_schema", node=WeightsConfig)
+
+
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"  # the checkout's conf/ (editable installs)
+
+
+def compose(schema, name: str, groups: dict | None = None, overrides: dict | None = None, conf_dir: Path | None = None):
+    """An experiment config without Hydra's app machinery (e.g. inside another Hydra app):
+    ``conf/<name>.yaml`` with its defaults list resolved (``groups`` picks other options, as
+    ``group=option`` on the command line does), merged onto the typed ``schema`` so unknown keys
+    and bad types fail as they would in Hydra, then ``overrides`` (dotted keys) on top."""
+    from omegaconf import OmegaConf
+
+    conf_dir = Path(conf_dir or CONF_DIR)
+    base = OmegaConf.load(conf_dir / f"{name}.yaml")
+    defaults = base.pop("defaults", [])
+    base.pop("hydra", None)
+    cfg = OmegaConf.structured(schema)
+    groups = dict(groups or {})
+    for entry in defaults:
+        if not isinstance(entry, (dict,)) and not OmegaConf.is_dict(entry):
+            continue  # the schema itself and _self_
+        (group, option), = entry.items()
+        option = groups.pop(group, option)
+        cfg = OmegaConf.merge(cfg, {group: OmegaConf.load(conf_dir / group / f"{option}.yaml")})
+    if groups:
+        raise ValueError(f"config '{name}': unknown config groups {sorted(groups)}")
+    cfg = OmegaConf.merge(cfg, base)
+    for key, value in (overrides or {}).items():
+        OmegaConf.update(cfg, key, value, merge=True)
+    return cfg
 
 
 def _plain(node) -> dict:

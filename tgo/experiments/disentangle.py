@@ -645,6 +645,8 @@ def _single(m: dict) -> dict:
 
 
 def _summary(m: dict, winding_min: float, layouts: list[str] | None = None) -> dict:
+    from .planar import convergence_summary
+
     med = lambda k: float(np.median(m[k]))
     out = {
         "trials": len(m["success"]),
@@ -658,7 +660,7 @@ def _summary(m: dict, winding_min: float, layouts: list[str] | None = None) -> d
         "end_error_m_median": med("end_error_m"),
         "smoothness_median": med("smoothness"),
         "min_clearance_m_median": med("min_clearance_m"),
-        "iterations_median": med("iterations"),
+        **convergence_summary(m),
         "wall_time_s": m["wall_time_s"],
     }
     if layouts is not None:
@@ -680,21 +682,9 @@ def _plan_batches(robot, cfg_planner, init, scene_list, cond, batch: int, record
     return PlanResult.concat(parts)
 
 
-def run(cfg, out: Path, progress: bool = True) -> dict:
-    """Run the disentangling experiment described by ``cfg`` (a :class:`DisentangleConfig` or its
-    DictConfig) and write metrics.json, trajectory.npz, run.rrd and figures into ``out``."""
-    from .config import planner_config
-    from .planar import plan_metrics
-
-    t_start = time.perf_counter()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(cfg.seed)
-    if cfg.threads > 0:
-        torch.set_num_threads(cfg.threads)
-    dtype = getattr(torch, cfg.dtype)
-    device = torch.device(cfg.device)
-    robot = Robot.builtin("panda", finger_opening=cfg.finger_opening)
+def build_problems(cfg, robot: Robot, dtype, device):
+    """The experiment's problems: (guide, contexts (B, 3), scene descriptions, initial
+    trajectories (B, N, 7): the conditional means)."""
     demos = load_demos(cfg.demos)
     sc = cfg.panda_scene
     kind = _v(sc.kind)
@@ -714,9 +704,30 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
         if described.is_file():  # written next to the clouds by scripts/make_panda_scenes.py
             info["obstacles"] = json.loads(described.read_text())["obstacles"]
         scenes = [build_scene(can, obs, vox.resolution, vox.radius, vox.padding, info, dtype)]
+    init = guide.cond.mean_q.to(device=device, dtype=dtype).contiguous()
+    return guide, contexts, scenes, init
+
+
+def run(cfg, out: Path, progress: bool = True) -> dict:
+    """Run the disentangling experiment described by ``cfg`` (a :class:`DisentangleConfig` or its
+    DictConfig) and write metrics.json, trajectory.npz, run.rrd and figures into ``out``."""
+    from .config import planner_config
+    from .planar import plan_metrics, progress_line
+
+    t_start = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.seed)
+    if cfg.threads > 0:
+        torch.set_num_threads(cfg.threads)
+    dtype = getattr(torch, cfg.dtype)
+    device = torch.device(cfg.device)
+    robot = Robot.builtin("panda", finger_opening=cfg.finger_opening)
+    guide, contexts, scenes, init = build_problems(cfg, robot, dtype, device)
+    sc = cfg.panda_scene
+    kind = _v(sc.kind)
     cond = guide.cond
     B = cond.batch_size
-    init = cond.mean_q.to(device=device, dtype=dtype).contiguous()
     ctx_t = torch.as_tensor(contexts, dtype=dtype)
     main = _v(cfg.planner.method)
     methods = [main] + ([OTHER[main]] if cfg.compare else [])
@@ -736,7 +747,8 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
         metrics[m] = met
         if progress:
             print(f"[disentangle] {m:5s} scene={kind} B={B}: success {np.mean(met['success']):.0%}, "
-                  f"winding {np.median(met['winding_turns']):.2f} turns, collision-free {np.mean(met['collision_free']):.0%}, {wall:.1f} s")
+                  f"winding {np.median(met['winding_turns']):.2f} turns, collision-free {np.mean(met['collision_free']):.0%}, "
+                  f"{progress_line(met)}, {wall:.1f} s")
     init_met = task_metrics(robot, _as_result(init), guide, ctx_t, full_scene, cfg.success.winding_min, cfg.success.end_tolerance,
                             cfg.success.check_resolution)
 

@@ -33,7 +33,7 @@ from ..robot import Robot
 from ..scene import Scene
 from .config import planner_config
 
-__all__ = ["run", "make_scenes", "load_guide", "plan_metrics"]
+__all__ = ["run", "make_scenes", "load_guide", "build_problems", "plan_metrics", "convergence_summary", "progress_line"]
 
 OTHER = {"tgo": "chomp", "chomp": "tgo"}
 
@@ -52,6 +52,15 @@ def load_guide(cfg, robot: Robot, dtype, device):
     demos = demos.align().smooth(cfg.align_smooth).resample(cfg.waypoints)
     dist = TrajectoryDistribution(robot, demos.as_tensor(dtype, device), cov_floor=cfg.cov_floor)
     return demos, dist, dist.condition()
+
+
+def build_problems(cfg, robot: Robot, dtype, device):
+    """The experiment's problems: (demos, distribution, guide, scene batch, scene descriptions,
+    initial trajectories (B, N, D): the demo mean for every scene)."""
+    demos, dist, guide = load_guide(cfg, robot, dtype, device)
+    scene, scene_info = make_scenes(cfg.scene, robot, guide, cfg.seed)
+    init = guide.mean_q.expand(scene.batch_size, -1, -1).contiguous()
+    return demos, dist, guide, scene, scene_info, init
 
 
 def _endpoint_clearance(robot: Robot, scene: Scene, q: Tensor) -> float:
@@ -112,6 +121,8 @@ def plan_metrics(robot: Robot, res: PlanResult, guide, wall: float) -> dict:
         "low_high_variance_ratio": ratio.tolist(),
         "deviation_temporal_variance": prof.var(1).tolist(),
         "iterations": res.iterations.tolist(),
+        "evaluations": res.evaluations.tolist(),
+        "status": res.status_names,
         "converged": res.converged.tolist(),
         "final_cost": res.cost[:, -1].tolist(),
         "wall_time_s": wall,
@@ -123,6 +134,26 @@ def plan_metrics(robot: Robot, res: PlanResult, guide, wall: float) -> dict:
 def _single(m: dict) -> dict:
     """Metrics of a one-problem batch as scalars."""
     return {k: (v[0] if isinstance(v, list) else v) for k, v in m.items()}
+
+
+def convergence_summary(m: dict) -> dict:
+    """How the plans of a batch ended: iteration and evaluation medians and maxima, the rate
+    of converged plans and the count of every status (from :func:`plan_metrics`' lists)."""
+    it, ev = np.asarray(m["iterations"]), np.asarray(m["evaluations"])
+    return {
+        "iterations_median": float(np.median(it)),
+        "iterations_max": int(it.max()),
+        "evaluations_median": float(np.median(ev)),
+        "converged_rate": float(np.mean(m["converged"])),
+        "status_counts": {s: m["status"].count(s) for s in sorted(set(m["status"]))},
+    }
+
+
+def progress_line(m: dict) -> str:
+    """A one-line account of the iterations and statuses of a batch, for the progress prints."""
+    c = convergence_summary(m)
+    counts = ", ".join(f"{n} {s}" for s, n in c["status_counts"].items())
+    return f"iterations median {c['iterations_median']:.0f} (max {c['iterations_max']}), {counts}"
 
 
 def _summary(m: dict) -> dict:
@@ -137,7 +168,7 @@ def _summary(m: dict) -> dict:
         "deviation_temporal_variance_median": med("deviation_temporal_variance"),
         "low_high_variance_ratio_median": med("low_high_variance_ratio"),
         "min_clearance_m_median": med("min_clearance_m"),
-        "iterations_median": med("iterations"),
+        **convergence_summary(m),
         "wall_time_s": m["wall_time_s"],
     }
 
@@ -153,10 +184,8 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
     dtype = getattr(torch, cfg.dtype)
     device = torch.device(cfg.device)
     robot = Robot.builtin(cfg.robot.name)
-    demos, dist, guide = load_guide(cfg, robot, dtype, device)
-    scene, scene_info = make_scenes(cfg.scene, robot, guide, cfg.seed)
+    demos, dist, guide, scene, scene_info, init = build_problems(cfg, robot, dtype, device)
     B = scene.batch_size
-    init = guide.mean_q.expand(B, -1, -1).contiguous()
     main = _v(cfg.planner.method)
     methods = [main] + ([OTHER[main]] if cfg.compare else [])
     record = B == 1 and cfg.rerun
@@ -170,7 +199,8 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
         metrics[m] = plan_metrics(robot, res, guide, wall)
         if progress:
             free = float(np.mean(metrics[m]["collision_free"]))
-            print(f"[planar] {m:5s} scene={_v(cfg.scene.kind)} B={B}: collision-free {free:.0%}, {wall:.2f} s")
+            print(f"[planar] {m:5s} scene={_v(cfg.scene.kind)} B={B}: collision-free {free:.0%}, "
+                  f"{progress_line(metrics[m])}, {wall:.2f} s")
 
     kind = _v(cfg.scene.kind)
     w = cfg.weights

@@ -59,8 +59,8 @@ class TuneConfig:
     fixed: WeightName = WeightName.smooth
     fixed_value: float = 1.0
     bounds: BoundsConfig = dataclasses.field(default_factory=BoundsConfig)
-    popsize: int = 6
-    generations: int = 15
+    popsize: int = 10
+    generations: int = 20
     sigma0: float = 0.25  # initial CMA-ES step, in units of the normalized log box
     seed: int = 1  # >= 1 (cma treats 0 as "random")
     init: Optional[list[float]] = None  # 4 initial weights; None = random in the log box (from seed)
