@@ -8,6 +8,7 @@ code 2, print its expected message on one error line, show no traceback and leav
 from __future__ import annotations
 
 import json
+import re
 import shlex
 import shutil
 import subprocess
@@ -308,7 +309,8 @@ def test_device_flag(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_readme_panda_example(tmp_path, capsys):
-    """The README's worked Panda example, as printed there: exit 0, collision-free, 16.8 mm."""
+    """The README's worked Panda example prints what the README says it prints (its summary line
+    is read from the README), exits with 0 and converges."""
     D = tgo.data_path("panda_scenes")
     out = tmp_path / "panda_mid"
     config = Path(__file__).parents[1] / "conf" / "cli" / "panda.yaml"
@@ -317,6 +319,9 @@ def test_readme_panda_example(tmp_path, capsys):
                                 "--point-cloud", D / "mid_obstacles.ply", "--config", config, "--smooth", 3,
                                 "--out", out, "--quiet"], capsys)
     assert code == cli.EXIT_OK, stderr
-    assert "collision-free: min clearance 16.8 mm, 200 iterations" in stdout
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    section = readme[readme.index("### A worked example on the Panda"):readme.index("### Your own robot")]
+    printed = re.search(r"It prints `([^`]+)`", section).group(1)
+    assert printed in stdout, (printed, stdout)
     m = json.loads((out / "metrics.json").read_text())
-    assert m["obstacles"] == {"sphere": 290}
+    assert m["obstacles"] == {"sphere": 290} and m["status"] == "converged"

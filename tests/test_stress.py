@@ -2,8 +2,8 @@
 
 Covers (fixed numpy seed, so every run plans the same problems):
 
-* 850 problems on the planar 3-link arm (2-D scenes of circles and oriented rectangles) and
-  150 on the 7-DOF Panda (3-D scenes of spheres, oriented boxes and solid cylinders with
+* 800 problems on the planar 3-link arm (2-D scenes of circles and oriented rectangles) and
+  200 on the 7-DOF Panda (3-D scenes of spheres, oriented boxes and solid cylinders with
   random axes), planned in batches of 50-150 with ``Planner.plan`` and per-problem scenes
   (``Scene.stack``) and per-problem weights (B, 4);
 * both methods: CHOMP (no guide) and tgo with guides fitted by ``TrajectoryDistribution`` on
@@ -319,19 +319,22 @@ class Batch:
 
 
 BATCHES = [
-    Batch("planar3", "chomp", 150, 24, 20),
+    Batch("planar3", "chomp", 100, 24, 20),
     Batch("planar3", "tgo", 150, 24, 20, guide="random"),
     Batch("planar3", "tgo", 150, 24, 20, guide="shipped"),
     Batch("planar3", "tgo", 100, 24, 20, guide="conditioned", extreme=True),
     Batch("planar3", "chomp", 100, 24, 20, extreme=True),
-    Batch("planar3", "chomp", 100, 24, 20, config=dict(step_size=50.0, max_step_size=100.0)),
-    Batch("planar3", "tgo", 100, 24, 20, guide="random", config=dict(step_size=20.0, max_step_size=1e3, step_growth=4.0)),
+    Batch("planar3", "chomp", 100, 24, 20, config=dict(step="covariant", step_size=50.0, max_step_size=100.0)),
+    Batch("planar3", "tgo", 100, 24, 20, guide="random",
+          config=dict(step="covariant", step_size=20.0, max_step_size=1e3, step_growth=4.0)),
     Batch("panda", "chomp", 50, 16, 20),
     Batch("panda", "tgo", 50, 16, 20, guide="conditioned"),
-    Batch("panda", "tgo", 50, 16, 20, guide="random", extreme=True, config=dict(step_size=10.0, max_step_size=100.0)),
+    Batch("panda", "tgo", 50, 16, 20, guide="random", extreme=True,
+          config=dict(step="covariant", step_size=10.0, max_step_size=100.0)),
+    Batch("panda", "chomp", 50, 16, 20, config=dict(damping=1e-3)),  # LM from a tiny damping
 ]
 assert sum(b.size for b in BATCHES) == 1000
-assert sum(b.size for b in BATCHES if b.robot == "panda") == 150
+assert sum(b.size for b in BATCHES if b.robot == "panda") == 200
 
 
 def make_guide(rng, robot, batch: Batch, goals: np.ndarray):
