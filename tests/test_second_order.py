@@ -33,31 +33,24 @@ def interior_dense(band: torch.Tensor) -> torch.Tensor:
     return block_banded_to_dense(band[:, :, 1:-1])
 
 
+def with_interior(traj: torch.Tensor, b: int, x: torch.Tensor) -> torch.Tensor:
+    """Problem b of ``traj`` (1, N, D) with its interior waypoints replaced by the flat x."""
+    t = traj[b : b + 1]
+    return torch.cat([t[:, :1], x.reshape(1, t.shape[1] - 2, t.shape[2]), t[:, -1:]], 1)
+
+
 def autograd_hessian(fn, traj: torch.Tensor) -> torch.Tensor:
     """Dense Hessian (B, nD, nD) of fn(traj).sum() over the interior waypoints of each problem."""
-    B, N, D = traj.shape
-    out = []
-    for b in range(B):
-        def f(x, b=b):
-            t = traj[b : b + 1].clone()
-            t = torch.cat([t[:, :1], x.reshape(1, N - 2, D), t[:, -1:]], 1)
-            return fn(t).sum()
-
-        out.append(torch.autograd.functional.hessian(f, traj[b, 1:-1].reshape(-1)))
-    return torch.stack(out)
+    return torch.stack([torch.autograd.functional.hessian(lambda x, b=b: fn(with_interior(traj, b, x)).sum(),
+                                                          traj[b, 1:-1].reshape(-1)) for b in range(traj.shape[0])])
 
 
 def autograd_gauss_newton(residual, traj: torch.Tensor) -> torch.Tensor:
-    """JᵀJ (B, nD, nD) of a residual function traj -> (B, R) over the interior waypoints."""
-    B, N, D = traj.shape
+    """JᵀJ (B, nD, nD) of a residual function (traj, b) -> (1, ...) over the interior waypoints."""
     out = []
-    for b in range(B):
-        def r(x, b=b):
-            t = traj[b : b + 1].clone()
-            t = torch.cat([t[:, :1], x.reshape(1, N - 2, D), t[:, -1:]], 1)
-            return residual(t, b).reshape(-1)
-
-        J = torch.autograd.functional.jacobian(r, traj[b, 1:-1].reshape(-1))
+    for b in range(traj.shape[0]):
+        J = torch.autograd.functional.jacobian(lambda x, b=b: residual(with_interior(traj, b, x), b).reshape(-1),
+                                               traj[b, 1:-1].reshape(-1))
         out.append(J.T @ J)
     return torch.stack(out)
 
@@ -186,7 +179,9 @@ def test_block_banded_solve_of_the_planner_systems_equals_dense(setup, panda, na
     rhs = -ev.gradient[:, 1:-1]
     x = BlockBandedCholesky(A).solve(rhs)
     dense = block_banded_to_dense(A)
-    ref = torch.cholesky_solve(rhs.reshape(B, -1, 1), torch.linalg.cholesky(dense)).reshape(rhs.shape)
+    # dense torch.linalg.solve one problem at a time: torch 2.13's MKL batched LU fails (DLASWP
+    # errors, then hangs) on these sizes once torch.set_num_threads(2) has been called
+    ref = torch.stack([torch.linalg.solve(dense[b], rhs[b].reshape(-1, 1)) for b in range(B)]).reshape(rhs.shape)
     assert rel(x, ref) < 1e-10
     # the curvature's off-diagonal blocks are there (sub-samples couple neighbouring waypoints)
     assert ev.curvature.shape[1] == 2 and ev.curvature[:, 1].abs().max() > 0

@@ -743,12 +743,19 @@ class Planner:
         status = torch.where(backed_off, torch.full_like(status, PlanStatus.BACKED_OFF), status)
         if cfg.iterations == 0:
             status = torch.where(status == RUNNING, torch.full_like(status, PlanStatus.MAX_ITERATIONS), status)
-        state = _State(traj, C, vals, g, H, self._metric_gradient(problem, traj, g, H if lm else None), status, backed_off,
+        gm = torch.full_like(C, float("inf")) if lm else self._metric_gradient(problem, traj, g)  # lm: when needed
+        state = _State(traj, C, vals, g, H, gm, status, backed_off,
                        iterations=torch.zeros(B, dtype=torch.long, device=like.device),
                        evaluations=torch.ones(B, dtype=torch.long, device=like.device),
                        step=like.new_full((B,), cfg.damping if lm else cfg.step_size),
                        growth=like.new_full((B,), 2.0), rejected=torch.zeros(B, dtype=torch.long, device=like.device),
                        rejected_nonfinite=torch.zeros(B, dtype=torch.bool, device=like.device))
+        # One pass per loop, on the problems still running (the others drop out of the batch):
+        #   lm:        1. solve (H + μM)δ = −g (block-banded Cholesky)   2. correct τ + δ for the joint limits
+        #              3. evaluate it (cost, gradient, curvature)        4. accept if actual/predicted > accept_ratio
+        #              5. μ down after an acceptance, up after a rejection
+        #   covariant: d = M⁻¹g, backtracking line search on τ − ηd (joint limits corrected), η grows after a success
+        #   then:      converged (criterion), stalled/backed off (no acceptable trial), max_iterations (budget)
         hist_total, hist_terms = [C], [vals]
         hist_traj = [traj] if record else None
         passes = cfg.iterations * (cfg.max_backtracks + 1) if lm else cfg.iterations
@@ -829,7 +836,13 @@ class Planner:
         if Hc is not None:
             H = torch.where(accept[:, None, None, None, None], Hc, H0)
             s.H = s.H.index_put((idx,), H)
-        gm = torch.where(accept, self._metric_gradient(problem, traj, g, s.H[idx] if s.H is not None else None), s.gm[idx])
+        decrease = torch.where(accept, actual, torch.where(solvable, predicted.clamp_min(0), torch.full_like(predicted, float("inf"))))
+        # the Newton decrement (a factorization of its own) is needed only where the decrease test
+        # passes; it is computed then, for the new iterates, and +inf (unknown) stands in otherwise
+        gm = torch.where(accept, torch.full_like(C, float("inf")), s.gm[idx])
+        if bool(((decrease <= cfg.tolerance * C.abs()) & torch.isinf(gm)).any()):
+            fresh = self._metric_gradient(problem, traj, g, s.H[idx] if s.H is not None else None)
+            gm = torch.where(torch.isinf(gm), fresh, gm)
         s.put(idx, traj=traj, C=C, vals=vals, g=g, gm=gm)
         # Nielsen's damping update: down by up to 3x after a good step, up 2x, 4x, 8x, ... after rejections
         nu = s.growth[idx]
@@ -845,7 +858,6 @@ class Planner:
         s.rejected_nonfinite = s.rejected_nonfinite.index_put((idx,), streak_nonfinite)
         s.iterations = s.iterations.index_put((idx,), s.iterations[idx] + accept.long())
         s.evaluations = s.evaluations.index_put((idx,), s.evaluations[idx] + 1)
-        decrease = torch.where(accept, actual, torch.where(solvable, predicted.clamp_min(0), torch.full_like(predicted, float("inf"))))
         converged = self._converged(C, gm, decrease)
         stalled = ~accept & ((rejected >= cfg.max_backtracks) | (mu_new > cfg.max_damping))
         status = torch.full_like(idx, RUNNING)

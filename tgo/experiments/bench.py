@@ -1,10 +1,10 @@
-"""The speed benchmarks behind ``scripts/bench.py`` (issue: fast batched planning).
+"""The speed benchmarks behind ``scripts/bench.py``.
 
 Every item is measured in one process and one run, and :func:`run` returns one JSON-able dict
 with a key per item (units in the key names):
 
-* ``single_plan``: one Panda plan (N waypoints, a fixed number of iterations, all body spheres,
-  ``obstacles`` obstacle spheres): median wall time over ``repeats``;
+* ``single_plan``: one Panda plan (N waypoints, a fixed number of iterations of the step
+  ``step``, all body spheres, ``obstacles`` obstacle spheres): median wall time over ``repeats``;
 * ``batched``: the same plan for B problems at once (each with its own obstacles), for every B
   in ``batch_sizes``: waypoint-iterations per second;
 * ``pk_ratio``: the same batched plan (B = ``pk_batch``) on the plain pytorch-kinematics path
@@ -20,6 +20,8 @@ with a key per item (units in the key names):
 * ``kernel_overhead``: the bare kinematics kernel (one FK pass and one Jᵀg over the same
   fine samples) against the time of one planner iteration, for B = ``pk_batch``;
 * ``memory``: peak RSS of a fresh process that plans the largest batch, and of this process;
+* ``convergence``: time to a converged plan, the LM step against the covariant step on the
+  experiments' own problems (:func:`bench_convergence`);
 * ``bookshelf``: the MotionBenchMaker bookshelf problems (see :mod:`tgo.benchmarks`).
 
 Timings use ``torch.set_num_threads(threads)``; a quick mode shrinks repeats and sizes.
@@ -505,16 +507,17 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
     out["block_banded_solve"] = bench_block_banded(int(cfg.block_banded_n), int(cfg.block_banded_dof),
                                                    [int(B) for B in block_sizes], repeats, dtype, device)
 
+    progress("memory")
+    big = max(sizes)
+    # before the convergence item: a child's peak RSS starts from this process's (it is inherited at fork)
+    out["memory"] = {"largest_batch": memory_subprocess(big, cfg), "this_process_peak_rss_mb": _peak_rss_mb()}
+
     progress("convergence")
     conv = cfg.convergence
     cases = convergence_cases(list(conv.quick_cases if quick else conv.cases), dtype, device)
     out["convergence"] = bench_convergence(cases, list(conv.methods),
                                            int(conv.quick_covariant_iterations if quick else conv.covariant_iterations),
                                            int(conv.repeats), device)
-
-    progress("memory")
-    big = max(sizes)
-    out["memory"] = {"largest_batch": memory_subprocess(big, cfg), "this_process_peak_rss_mb": _peak_rss_mb()}
 
     progress("bookshelf")
     out["bookshelf"] = bookshelf(cfg, robot, dtype, device, quick)

@@ -712,16 +712,10 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
     """Run the disentangling experiment described by ``cfg`` (a :class:`DisentangleConfig` or its
     DictConfig) and write metrics.json, trajectory.npz, run.rrd and figures into ``out``."""
     from .config import planner_config
-    from .planar import plan_metrics, progress_line
+    from .planar import plan_metrics, prepare_run, progress_line
 
     t_start = time.perf_counter()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(cfg.seed)
-    if cfg.threads > 0:
-        torch.set_num_threads(cfg.threads)
-    dtype = getattr(torch, cfg.dtype)
-    device = torch.device(cfg.device)
+    out, dtype, device = prepare_run(cfg, out)
     robot = Robot.builtin("panda", finger_opening=cfg.finger_opening)
     guide, contexts, scenes, init = build_problems(cfg, robot, dtype, device)
     sc = cfg.panda_scene

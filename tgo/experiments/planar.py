@@ -173,16 +173,21 @@ def _summary(m: dict) -> dict:
     }
 
 
-def run(cfg, out: Path, progress: bool = True) -> dict:
-    """Run the planar experiment described by ``cfg`` and write its outputs into ``out``."""
-    t_start = time.perf_counter()
+def prepare_run(cfg, out) -> tuple[Path, torch.dtype, torch.device]:
+    """The set-up every experiment run shares: the output folder (made), the seed, the thread
+    count, and the dtype and device of ``cfg``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     if cfg.threads > 0:
         torch.set_num_threads(cfg.threads)
-    dtype = getattr(torch, cfg.dtype)
-    device = torch.device(cfg.device)
+    return out, getattr(torch, cfg.dtype), torch.device(cfg.device)
+
+
+def run(cfg, out: Path, progress: bool = True) -> dict:
+    """Run the planar experiment described by ``cfg`` and write its outputs into ``out``."""
+    t_start = time.perf_counter()
+    out, dtype, device = prepare_run(cfg, out)
     robot = Robot.builtin(cfg.robot.name)
     demos, dist, guide, scene, scene_info, init = build_problems(cfg, robot, dtype, device)
     B = scene.batch_size
