@@ -329,13 +329,23 @@ def bench_block_banded(n: int, D: int, batch_sizes, repeats: int, dtype, device)
 
 
 def _peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+    """Peak resident memory of this process [MB]: the high-water mark of its own address space
+    (``VmHWM`` on Linux). ``ru_maxrss`` is not used where ``VmHWM`` exists, because it survives
+    ``exec`` and so reports the parent's peak in a freshly spawned interpreter."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0  # kB
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB, macOS: bytes
 
 
 def memory_subprocess(B: int, cfg) -> dict:
     """Peak RSS of a fresh interpreter that plans B Panda problems once."""
     code = (
-        "import json,resource,torch,sys\n"
+        "import json,torch,sys\n"
         "from omegaconf import OmegaConf\n"
         "from tgo.experiments import bench\n"
         f"cfg=OmegaConf.create(json.loads({json.dumps(json.dumps(_plain(cfg)))}))\n"
@@ -343,9 +353,9 @@ def memory_subprocess(B: int, cfg) -> dict:
         "import tgo\n"
         "robot=tgo.Robot.builtin('panda')\n"
         f"init,scene=bench.panda_problems(robot,{B},cfg.waypoints,cfg.obstacles,dtype=getattr(torch,cfg.dtype),device=cfg.device)\n"
-        "base=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss/1024\n"
+        "base=bench._peak_rss_mb()\n"
         "bench._planner(cfg,robot,cfg.batched_iterations).plan(init,scene)\n"
-        "print(json.dumps({'before_plan_mb':base,'peak_rss_mb':resource.getrusage(resource.RUSAGE_SELF).ru_maxrss/1024}))\n"
+        "print(json.dumps({'before_plan_mb':base,'peak_rss_mb':bench._peak_rss_mb()}))\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800)
     if proc.returncode != 0:
