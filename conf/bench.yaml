@@ -63,6 +63,24 @@ bookshelf_planner:
   seed_scale: 0.3        # rad, largest perturbation per joint
   check_every: 5         # anytime: stop a problem once a seed is feasible (checked every 5 iterations)
 
+# One cost evaluation of the loop, eager and compiled (compile: true), against the bare kernel
+# (FK + Jᵀg) and a bare streaming pass; then whole LM plans, eager and compiled.
+evaluation:
+  order: 2               # 2: the LM step's evaluation (cost, gradient, curvature); 1: the covariant step's
+  cases:
+    - {robot: planar, B: 1, N: 60}
+    - {robot: planar, B: 64, N: 60}
+    - {robot: planar, B: 1024, N: 100}
+    - {robot: panda, B: 1, N: 64}
+    - {robot: panda, B: 64, N: 64}
+  quick_cases:
+    - {robot: planar, B: 1, N: 60}
+    - {robot: planar, B: 16, N: 60}
+  plan_cases: [planar_B1_N60, planar_B64_N60]
+  quick_plan_cases: [planar_B1_N60]
+
+peer: true               # PyRoki on the planar Fig. 2 scenes, where installed (pip install -e ".[peer]")
+
 hydra:
   job:
     chdir: false

@@ -14,7 +14,7 @@ from tgo.experiments.bench import PkPathRobot, bench_banded, panda_problems
 
 ROOT = Path(__file__).resolve().parents[1]
 ITEMS = ("single_plan", "batched", "pk_ratio", "banded_solve", "block_banded_solve", "kernel_overhead", "convergence",
-         "memory", "bookshelf")
+         "memory", "bookshelf", "evaluation", "compiled_plans")
 
 
 def test_pk_path_robot_matches_tgo_kinematics():
@@ -52,7 +52,8 @@ def test_bench_script_writes_every_item(tmp_path):
     args = [sys.executable, str(ROOT / "scripts" / "bench.py"), "quick=true", "threads=1", f"out={out}",
             f"hydra.run.dir={tmp_path / 'run'}", "quick_batch_sizes=[1,2]", "quick_pk_batch=2", "iterations=3",
             "quick_repeats=1", "batched_iterations=3", "quick_banded_batch=4", "banded_n=32", "quick_bookshelf_iterations=3",
-            "bookshelf_planner.seeds=2", "convergence.quick_covariant_iterations=30", "convergence.repeats=1"]
+            "bookshelf_planner.seeds=2", "convergence.quick_covariant_iterations=30", "convergence.repeats=1",
+            "peer=false"]
     proc = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads(out.read_text())
@@ -68,5 +69,13 @@ def test_bench_script_writes_every_item(tmp_path):
     for row in conv.values():
         assert row["lm"]["status_counts"] == {"converged": 1} and row["covariant"]["budget_iterations"] == 30
         assert row["speedup"] > 0 and row["final_cost_ratio_covariant_over_lm"] > 0
+    ev = data["evaluation"]
+    assert set(ev) == {"planar_B1_N60", "planar_B16_N60"}
+    for row in ev.values():
+        assert row["max_rel_diff"] < 1e-12 and row["order"] == 2  # compiled equals eager
+    plans = data["compiled_plans"]["planar_B1_N60"]
+    assert plans["eager"]["status_counts"] == plans["compiled"]["status_counts"]
+    assert plans["eager"]["iterations_sum"] == plans["compiled"]["iterations_sum"]
+    assert "peer" not in data
     shelf = {k: v for k, v in data["bookshelf"].items() if k != "settings"}
     assert shelf and all(v["of"] == 5 for v in shelf.values())

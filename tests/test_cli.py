@@ -250,10 +250,22 @@ def test_shipped_cli_configs_are_valid(name):
     import argparse
 
     path = Path(__file__).parents[1] / "conf" / "cli" / f"{name}.yaml"
-    args = argparse.Namespace(config=str(path), method=None, iterations=None, weights=None)
+    args = argparse.Namespace(config=str(path), method=None, iterations=None, weights=None, step=None, compile=None)
     cfg = cli.planner_config(args)
     data = yaml.safe_load(path.read_text())
     assert cfg.iterations == data["iterations"] and cfg.weights.obs == data["weights"]["obs"]
+
+
+def test_step_and_compile_flags_override_the_config_file():
+    path = Path(__file__).parents[1] / "conf" / "cli" / "panda.yaml"
+    assert yaml.safe_load(path.read_text())["step"] == "lm"
+    args = cli.build_parser().parse_args(["plan", "--robot", "panda", "--demos", "d.npz", "--out", "o", "--config", str(path),
+                                          "--step", "covariant", "--compile"])
+    cfg = cli.planner_config(args)
+    assert cfg.step.value == "covariant" and cfg.compile is True
+    args = cli.build_parser().parse_args(["plan", "--robot", "panda", "--demos", "d.npz", "--out", "o", "--config", str(path)])
+    cfg = cli.planner_config(args)
+    assert cfg.step.value == "lm" and cfg.compile is False
 
 
 def test_csv_with_a_byte_order_mark_reads(tmp_path, capsys):

@@ -32,7 +32,7 @@ def test_banded_solve_on_cuda_equals_cpu():
     assert torch.allclose(xg.cpu(), x, rtol=1e-10, atol=1e-12)
 
 
-@pytest.mark.parametrize("gradient,trials", [("analytic", 1), ("exact", 1), ("exact", 3)])
+@pytest.mark.parametrize("gradient,trials", [("functional", 1), ("exact", 1), ("exact", 3)])
 def test_planar_plan_on_cuda_equals_cpu(gradient, trials):
     from tgo.tuning import AvoidanceSet
 
@@ -59,3 +59,43 @@ def test_panda_batched_plan_on_cuda_float32():
     assert r.trajectory.is_cuda and r.trajectory.dtype == torch.float32
     assert torch.isfinite(r.trajectory).all() and r.within_limits.all()
     assert (r.cost[:, -1] <= r.cost[:, 0]).all()
+
+
+def test_compiled_evaluation_on_cuda_equals_eager_across_replays():
+    """compile: true on CUDA: one graph captured as a CUDA graph (mode="reduce-overhead"); its
+    outputs are copies, so a result survives the next replay."""
+    from common import PLANAR_WEIGHTS, obstacle_on_mean, planar_guide
+    from tgo.planner import compiled_evaluation
+
+    robot, guide = planar_guide()
+    scene = obstacle_on_mean(guide, 0.5).to(device="cuda")
+    guide = guide.to(device="cuda")
+    planner = tgo.Planner(robot, tgo.PlannerConfig(weights=PLANAR_WEIGHTS))
+    init = guide.mean_q.expand(3, -1, -1).clone()
+    init[:, 1:-1] += 0.02 * torch.randn_like(init[:, 1:-1])
+    lam = planner._weights(None, 3, init)
+    terms = planner.build_terms(scene, guide, init, lam)
+    fn = compiled_evaluation(planner, "cuda")
+    ref = planner.evaluate(init, terms, lam, 2)
+    first = fn(planner, init, terms, lam, 2)
+    second = fn(planner, init * 1.0001, terms, lam, 2)  # a replay must not overwrite `first`
+    for a, r in zip(first, ref):
+        if r is not None:
+            assert float((a - r).abs().max() / r.abs().max()) < 1e-12
+    assert not torch.equal(first.gradient, second.gradient)
+
+
+def test_compiled_plan_on_cuda_equals_eager():
+    import dataclasses
+
+    from common import PLANAR_WEIGHTS, obstacle_on_mean, planar_guide
+
+    robot, guide = planar_guide()
+    scene = obstacle_on_mean(guide, 0.5).to(device="cuda")
+    guide = guide.to(device="cuda")
+    cfg = tgo.PlannerConfig(weights=PLANAR_WEIGHTS, iterations=40)
+    init = guide.mean_q.clone()
+    eager = tgo.Planner(robot, cfg).plan(init, scene, guide)
+    comp = tgo.Planner(robot, dataclasses.replace(cfg, compile=True)).plan(init, scene, guide)
+    assert torch.equal(comp.status, eager.status) and torch.equal(comp.iterations, eager.iterations)
+    assert float((comp.trajectory - eager.trajectory).abs().max()) < 1e-7

@@ -508,7 +508,7 @@ class BlockBandedCholesky:
         blocks = (*A.stride()[:-2], (N + 1) * m, N, 1)  # diagonal blocks of A
         A.as_strided((*batch, rows, m, m), blocks).copy_(T[..., :m])
         if rows > 1:
-            torch.neg(T[..., 1:, :, m : 2 * m], out=A.as_strided((*batch, rows - 1, m, m), blocks, m * N))
+            A.as_strided((*batch, rows - 1, m, m), blocks, m * N).copy_(T[..., 1:, :, m : 2 * m].neg())
         base, info = torch.linalg.cholesky_ex(A)  # (..., N, N)
         infos.append(info[..., None])
         self.ok = finite & ~torch.cat(infos, -1).bool().any(-1)

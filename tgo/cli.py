@@ -98,6 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--config", metavar="FILE", help="YAML file of planner settings (tgo.PlannerConfig fields)")
     g.add_argument("--weights", type=_finite, nargs=4, metavar=("SMOOTH", "OBS", "DEMO", "MAN"), help="cost weights")
     g.add_argument("--iterations", type=int, help="iteration budget (default 200)")
+    g.add_argument("--step", choices=("lm", "covariant"), default=None,
+                   help="lm (Levenberg–Marquardt, default) or covariant (the paper's eq. 30)")
+    g.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
+                   help="compile the optimizer's evaluation into one graph with torch.compile (the first plan "
+                        "of a process pays the compile time; default off)")
     g.add_argument("--waypoints", type=int, default=64, help="trajectory waypoints N (default 64)")
     g.add_argument("--seeds", type=int, default=1,
                    help="initial trajectories optimized together (smooth perturbations of the first; the best "
@@ -199,6 +204,10 @@ def planner_config(args) -> "PlannerConfig":
         values["method"] = args.method
     if args.iterations is not None:
         values["iterations"] = args.iterations
+    if args.step is not None:
+        values["step"] = args.step
+    if args.compile is not None:
+        values["compile"] = args.compile
     if args.weights is not None:
         values["weights"] = Weights.from_sequence(args.weights)
     try:

@@ -335,7 +335,7 @@ class KinematicTree:
         for a in movable:
             group = [f for f in range(1, F) if frame_joint[f] < 0 and anchor[f] == a]
             if group:
-                self._fixed_groups.append((a, group))
+                self._fixed_groups.append((int(a), [int(f) for f in group]))  # plain ints: constants under torch.compile
         self._const_frames = [0] + [f for f in range(1, F) if frame_joint[f] < 0 and anchor[f] == 0]
         self._node_joint = [frame_joint[f] for f in movable]
         self._const64 = dict(

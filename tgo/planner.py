@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import numbers
+import types
 from typing import NamedTuple, Sequence
 
 import torch
@@ -180,7 +181,13 @@ class PlannerConfig:
     criterion cannot tell a minimum from a saddle. A problem is **stalled** after
     ``max_backtracks`` rejected trials in a row (or μ above ``max_damping``) without
     convergence, **backed off** if those trials met NaN or inf, and at **max_iterations** after
-    ``iterations`` accepted steps. ``check_resolution``: samples per segment of the dense collision check."""
+    ``iterations`` accepted steps. ``check_resolution``: samples per segment of the dense collision check.
+
+    Speed: ``compile: true`` runs the evaluation of the optimizer's loop (FK on the up-sampled
+    trajectory, signed distances, every term, Jᵀg and the curvature) as one
+    ``torch.compile(fullgraph=True)`` graph with dynamic shapes, compiled once per process and
+    robot and reused by later plans (see :func:`compiled_evaluation`). The set-up evaluation
+    of each plan stays eager (it checks user terms' values)."""
 
     method: str = "tgo"
     weights: Weights = dataclasses.field(default_factory=Weights)
@@ -211,6 +218,7 @@ class PlannerConfig:
     gradient: str = "exact"
     limit_iterations: int = 10
     trials_per_round: int = 1
+    compile: bool = False
 
     def __post_init__(self):
         self.method = Method.resolve(self.method)
@@ -244,6 +252,8 @@ class PlannerConfig:
             raise ValueError(f"planner config: expected step_growth >= 1, got {self.step_growth}")
         if not self.accept_ratio < 1:
             raise ValueError(f"planner config: expected accept_ratio < 1, got {self.accept_ratio}")
+        if not isinstance(self.compile, bool):
+            raise ValueError(f"planner config: expected compile to be true or false, got {self.compile!r}")
 
 
 def _real(value) -> float:
@@ -426,6 +436,7 @@ class Planner:
                 raise ValueError(f"cost term '{name}': expected a finite weight >= 0, got {weight!r}")
             names.append(name)
         self.term_names = tuple(names)
+        self._eager = False  # compile: true, but this planner's evaluation does not trace as one graph
 
     # ------------------------------------------------------------------ problem set-up
     def _check_inputs(self, init: Tensor, guide) -> None:
@@ -532,7 +543,7 @@ class Planner:
         use_autograd = order >= 1 and self.config.gradient is GradientSource.AUTOGRAD
         active = [(i, t) for i, t in enumerate(terms) if t is not None]
         kinematic = [t for _, t in active if t.needs_kinematics]
-        S = max((int(t.subsamples) for t in kinematic), default=1)
+        S = max([1] + [int(t.subsamples) for t in kinematic])
         B, N, D = traj.shape
         with torch.enable_grad() if use_autograd else torch.no_grad():
             q = traj.detach().requires_grad_(use_autograd)
@@ -568,6 +579,23 @@ class Planner:
         if point_terms:  # one Jᵀ for all terms (the same operations whichever weights are zero)
             jg = jg + tk.joint_gradient(sum(lam[:, None, None, None] * p for lam, p in point_terms))
         return Evaluation(total, values, _zero_ends(jg), curvature)
+
+    def _loop_evaluate(self, traj: Tensor, terms, weights: Tensor, order: int) -> Evaluation:
+        """:meth:`evaluate` as the optimizer's loop calls it: compiled with ``compile: true``
+        (eager where compilation is unavailable, see :func:`compiled_evaluation`)."""
+        if self.config.compile and not self._eager:
+            fn = compiled_evaluation(self, traj.device)
+            if fn is not None:
+                try:
+                    return fn(self, traj, terms, weights, order)
+                except torch._dynamo.exc.BackendCompilerFailed as e:  # e.g. no working C++ compiler
+                    _COMPILED[traj.device.type] = None
+                    _warn_eager(f"compiling failed on {traj.device.type} ({_first_line(e)}); every planner of "
+                                "this process plans eagerly there from now on")
+                except torch._dynamo.exc.TorchDynamoException as e:  # a graph break, e.g. a user term's host sync
+                    self._eager = True
+                    _warn_eager(f"the evaluation does not trace as one graph ({_first_line(e)})")
+        return self.evaluate(traj, terms, weights, order)
 
     # ------------------------------------------------------------------ shared pieces of the steps
     def _project_limits(self, traj: Tensor, chol: BandedCholesky) -> Tensor:
@@ -651,7 +679,7 @@ class Planner:
             cand = traj[rows].clone()
             cand[:, 1:-1] = cand[:, 1:-1] - steps.reshape(-1)[:, None, None] * d[rows]
             cand = self._project_limits(cand, sub.chol)
-            Cc, vc, gc, _ = self.evaluate(cand, sub.terms, sub.weights)
+            Cc, vc, gc, _ = self._loop_evaluate(cand, sub.terms, sub.weights, 1)
             finite = (torch.isfinite(Cc) & torch.isfinite(gc).flatten(1).all(1)).reshape(-1, L)
             bound = C[p, None] - armijo * steps * slope[p, None]
             ok = finite & (Cc.reshape(-1, L) < C[p, None]) & (Cc.reshape(-1, L) <= bound)  # a strict decrease
@@ -820,7 +848,7 @@ class Planner:
         traj0, C0, g0, mu = s.traj[idx], s.C[idx], s.g[idx], s.step[idx]
         H0 = None if s.H is None else s.H[idx]
         cand, predicted, solvable = self._lm_trial(problem, traj0, g0, H0, mu)
-        Cc, vc, gc, Hc = self.evaluate(cand, problem.terms, problem.weights, order=2)
+        Cc, vc, gc, Hc = self._loop_evaluate(cand, problem.terms, problem.weights, 2)
         finite = torch.isfinite(Cc) & torch.isfinite(gc).flatten(1).all(1)
         if Hc is not None:
             Hc = Hc.expand(cand.shape[0], *Hc.shape[1:])
@@ -891,6 +919,67 @@ class _State:
     def put(self, idx: Tensor, **values: Tensor) -> None:
         for name, value in values.items():
             setattr(self, name, getattr(self, name).index_put((idx,), value))
+
+
+# ---------------------------------------------------------------------- the compiled evaluation
+_COMPILED: dict = {}  # (device type, robot, settings) -> compiled evaluation; device type -> None after a failure
+
+
+def _evaluate(planner: "Planner", traj: Tensor, terms, weights: Tensor, order: int) -> Evaluation:
+    return planner.evaluate(traj, terms, weights, order)
+
+
+def compiled_evaluation(planner: "Planner", device: torch.device | str):
+    """``planner.evaluate`` under ``torch.compile(fullgraph=True)``, shared by every planner of
+    the process with the same robot, device type and kinematic settings (None after a failed
+    compilation on that device type). Call it as ``fn(planner, traj, terms, weights, order)``.
+
+    One graph covers the whole evaluation, so there are no host synchronizations inside it and
+    no graph breaks (``fullgraph``: a break is an error, not a silent split). The first call
+    compiles for its shapes; a second batch size recompiles once with a dynamic batch, which
+    then serves every later size (the shrinking batch of running problems, other batches),
+    and dynamo's guards recompile for another term set, dtype or evaluation order. Each robot
+    gets a compiled function of its own (its own code object, so dynamo's per-function state is
+    its own): the robot's kinematic layout (frame indices, levels) is read as constants and must
+    not turn into symbolic values because another robot used the same function.
+
+    On CPU the C++ code is generated without SIMD (``cpp.simdlen = 1``): the innermost
+    dimensions are 2-3 task coordinates or D joints, which vector lanes of 4-8 doubles waste
+    (the planar evaluation ran 3× slower vectorized). On CUDA the graph is captured as a CUDA
+    graph (``mode="reduce-overhead"``), and its outputs are copied out, because the next replay
+    reuses their memory."""
+    kind = torch.device(device).type
+    if kind in _COMPILED and _COMPILED[kind] is None:
+        return None
+    cfg = planner.config
+    key = (kind, id(planner.robot), cfg.subsamples, cfg.method, cfg.gradient)
+    if key not in _COMPILED:
+        code = _evaluate.__code__.replace(co_name=f"_evaluate_{len(_COMPILED)}")
+        fresh = types.FunctionType(code, _evaluate.__globals__, code.co_name)
+        if kind == "cuda":
+            fn = torch.compile(fresh, fullgraph=True, mode="reduce-overhead")
+
+            def run(*args, _fn=fn):
+                torch.compiler.cudagraph_mark_step_begin()
+                out = _fn(*args)
+                return Evaluation(*(None if t is None else t.clone() for t in out))
+
+            _COMPILED[key] = (planner.robot, run)  # the robot is kept alive with its key
+        else:
+            options = {"cpp.simdlen": 1} if kind == "cpu" else None
+            _COMPILED[key] = (planner.robot, torch.compile(fresh, fullgraph=True, options=options))
+    return _COMPILED[key][1]
+
+
+def _first_line(error: Exception) -> str:
+    text = str(error).strip()
+    return f"{type(error).__name__}: {text.splitlines()[0][:300] if text else ''}"
+
+
+def _warn_eager(reason: str) -> None:
+    import warnings
+
+    warnings.warn(f"planner: compile: true fell back to eager evaluation: {reason}", RuntimeWarning, stacklevel=4)
 
 
 def _check_shapes(term, ev, order: int, B: int, N: int, D: int, tk: TrajectoryKinematics) -> None:

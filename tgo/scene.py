@@ -100,24 +100,23 @@ def _sphere_sdf_large(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor
         return points.new_full((B, Q), FAR), torch.zeros_like(points)
     low = torch.float32 if points.dtype == torch.float64 else points.dtype
     c32, r32 = centers.to(low), radii.to(low)[:, :, None]
-    all_valid = bool(valid.all())
+    # padding spheres (invalid) are pushed out of the search by +inf; no host-side test of
+    # whether there are any, so the search has the same operations for every batch
+    r32 = torch.where(valid[:, :, None], r32, torch.full_like(r32, -float("inf")))
     step = max(1, SEARCH_ELEMENTS // max(B * K, 1))
     p32 = points.to(low)
     ks = []
     for i in range(0, Q, step):
-        dk = torch.cdist(c32, p32[:, i : i + step]).sub_(r32)  # (B, K, q): reducing over
-        if not all_valid:                                      # dim 1 is ~2x faster on CPU
-            dk.masked_fill_(~valid[:, :, None], float("inf"))
+        dk = torch.cdist(c32, p32[:, i : i + step]).sub_(r32)  # (B, K, q): reducing over dim 1 is ~2x faster on CPU
         ks.append(dk.min(1).indices)
     k = ks[0] if len(ks) == 1 else torch.cat(ks, 1)
-    near = _gather({n: params[n] for n in (("centers", "radii") if all_valid else ("centers", "radii", "valid"))}, k)
+    near = _gather({n: params[n] for n in ("centers", "radii", "valid")}, k)
     diff = points - near["centers"]
     norm = torch.linalg.vector_norm(diff, dim=-1)
     d, grad = norm - near["radii"], diff / norm.clamp_min(1e-12)[..., None]
-    if not all_valid:
-        has = near["valid"]
-        d = torch.where(has, d, torch.full_like(d, FAR))
-        grad = torch.where(has[..., None], grad, torch.zeros_like(grad))
+    has = near["valid"]
+    d = torch.where(has, d, torch.full_like(d, FAR))
+    grad = torch.where(has[..., None], grad, torch.zeros_like(grad))
     return d, grad
 
 
@@ -440,11 +439,9 @@ class Scene:
             params = {n: t.to(device=flat.device, dtype=flat.dtype if t.is_floating_point() else t.dtype) for n, t in params.items()}
             params = {n: t.expand(B, *t.shape[1:]) for n, t in params.items()}
             dk, gk = SDF_FUNCTIONS[kind](flat, params)
-            if d is None and bool((dk < FAR).all()):  # the first kind seen: no comparison needed
+            if d is None:  # the first kind seen (FAR where it has no valid primitive)
                 d, grad = dk, gk
                 continue
-            if d is None:
-                d, grad = flat.new_full(flat.shape[:2], FAR), torch.zeros_like(flat)
             closer = dk < d
             d = torch.where(closer, dk, d)
             grad = torch.where(closer[..., None], gk, grad)

@@ -49,6 +49,7 @@ from ..banded import BandedCholesky, BlockBandedCholesky, banded_to_dense, block
 from ..planner import Planner, PlannerConfig, Weights, metric_band
 from ..robot import KinematicState, Robot
 from ..scene import Scene
+from ..trajectory import upsample
 
 __all__ = ["PkPathRobot", "panda_problems", "timeit", "run"]
 
@@ -454,6 +455,160 @@ def bench_convergence(cases: dict, methods, covariant_iterations: int, repeats: 
     return results
 
 
+def evaluation_cases(specs, dtype, device) -> dict:
+    """The problems of the evaluation item: ``planar_B<B>_N<N>`` (the planar experiment's demos
+    resampled to N waypoints, the demo mean perturbed per problem, one 0.1 m circle per problem
+    on the mean path, tgo with its 4 sub-samples) and ``panda_B<B>_N<N>`` (the throughput
+    items' Panda problems: every body sphere, ``obstacles`` spheres each, CHOMP, 1 sub-sample)."""
+    from . import planar
+    from .config import PlanarConfig, compose, planner_config
+
+    out = {}
+    for spec in specs:
+        kind, B, N = str(spec["robot"]), int(spec["B"]), int(spec["N"])
+        g = torch.Generator().manual_seed(B * 1000 + N)
+        if kind == "planar":
+            cfg = compose(PlanarConfig, "planar", overrides={"waypoints": N})
+            robot = Robot.builtin("planar3")
+            _, _, guide = planar.load_guide(cfg, robot, dtype, device)
+            mean = guide.mean_ee[0]
+            phase = torch.randint(N // 5, N - N // 5, (B,), generator=g)
+            scene = Scene.spheres(mean[phase][:, None], torch.full((B, 1), 0.1, dtype=dtype, device=device))
+            init = guide.mean_q.expand(B, -1, -1).clone()
+            noise = 0.05 * torch.randn(B, N - 2, robot.dof, generator=g, dtype=dtype).to(device)
+            init[:, 1:-1] += noise
+            planner = Planner(robot, planner_config(cfg, "tgo"))
+        elif kind == "panda":
+            robot = Robot.builtin("panda")
+            init, scene = panda_problems(robot, B, N, int(spec.get("obstacles", 20)), seed=B, dtype=dtype, device=device)
+            guide = None
+            planner = Planner(robot, PlannerConfig(method="chomp", weights=[1.0, 1000.0, 0.0, 0.0], subsamples=1))
+        else:
+            raise ValueError(f"bench: unknown evaluation robot '{kind}', expected planar or panda")
+        out[f"{kind}_B{B}_N{N}"] = (planner, init, scene, guide)
+    return out
+
+
+def bench_evaluation(cases: dict, order: int, repeats: int, device) -> dict:
+    """One cost evaluation of the optimizer's loop (cost, gradient and, for order 2, the LM
+    curvature), eager and compiled (``compile: true``: one graph), against two floors on the
+    same data: the bare kernel (one FK pass and one Jᵀg over the fine samples) and a bare
+    streaming pass (one read and one write of a tensor as large as the fine body points'
+    positions and gradients together). The compiled evaluation is shared by all cases, so the
+    first case pays the compile, and a later one only where dynamo recompiles (a change from
+    B = 1 to a batch, another robot); ``first_call_s`` is each case's first compiled call."""
+    from ..costs import TrajectoryKinematics
+    from ..planner import compiled_evaluation
+
+    results: dict = {}
+    for name, (planner, init, scene, guide) in cases.items():
+        fn = compiled_evaluation(planner, device)
+        if fn is None:
+            results[name] = {"skipped": "compiling failed on this device (see the warning)"}
+            continue
+        B = init.shape[0]
+        lam = planner._weights(None, B, init)
+        terms = planner.build_terms(scene, guide, init, lam)
+        S = planner.config.subsamples
+
+        def eager():
+            out = planner.evaluate(init, terms, lam, order)
+            _sync(device)
+            return out
+
+        def compiled():
+            out = fn(planner, init, terms, lam, order)
+            _sync(device)
+            return out
+
+        fine = TrajectoryKinematics.compute(planner.robot, init, S).state
+        points = fine.positions
+        src = torch.ones(2 * points.numel(), dtype=init.dtype, device=init.device)
+        dst = torch.empty_like(src)
+
+        def stream():
+            torch.add(src, 1.0, out=dst)
+            _sync(device)
+
+        q_fine = upsample(init, S)
+        reps = repeats if B <= 64 else max(3, repeats // 3)
+        row = {"B": int(B), "N": int(init.shape[1]), "dof": int(init.shape[2]), "subsamples": int(S),
+               "fine_points": int(points.shape[1] * points.shape[2]), "order": order}
+        row["eager_ms"] = 1e3 * statistics.median(timeit(eager, reps))
+        t = time.perf_counter()
+        got = compiled()
+        row["first_call_s"] = time.perf_counter() - t
+        ref = eager()
+        row["max_rel_diff"] = max(float((a - b).abs().max() / b.abs().max().clamp_min(1e-300))
+                                  for a, b in zip(got, ref) if b is not None)
+        row["compiled_ms"] = 1e3 * statistics.median(timeit(compiled, reps))
+        row["kernel_ms"] = 1e3 * statistics.median(timeit(_kernel(planner.robot, q_fine), reps))
+        row["stream_ms"] = 1e3 * statistics.median(timeit(stream, reps))
+        row["stream_mb"] = 2 * src.numel() * src.element_size() / 2**20
+        row["compiled_over_eager"] = row["compiled_ms"] / row["eager_ms"]
+        row["eager_over_kernel"] = row["eager_ms"] / row["kernel_ms"]
+        row["compiled_over_kernel"] = row["compiled_ms"] / row["kernel_ms"]
+        row["eager_over_stream"] = row["eager_ms"] / row["stream_ms"]
+        row["compiled_over_stream"] = row["compiled_ms"] / row["stream_ms"]
+        results[name] = row
+    return results
+
+
+def bench_compiled_plans(cases: dict, repeats: int, device) -> dict:
+    """Whole LM plans, eager against ``compile: true`` (after a first, compiling plan), with
+    the same statuses and iterations: waypoint-iterations/s of both, and the ratio of the
+    batched compiled throughput to the eager B = 1 plan's."""
+    import dataclasses as dc
+
+    results: dict = {}
+    for name, (planner, init, scene, guide) in cases.items():
+        comp = Planner(planner.robot, dc.replace(planner.config, compile=True))
+        t = time.perf_counter()
+        comp.plan(init, scene, guide)
+        first = time.perf_counter() - t
+        row = {"B": int(init.shape[0]), "N": int(init.shape[1]), "first_compiled_plan_s": first}
+        for label, p in (("eager", planner), ("compiled", comp)):
+            times, res = [], None
+            for _ in range(repeats if init.shape[0] <= 64 else 1):
+                _sync(device)
+                t = time.perf_counter()
+                res = p.plan(init, scene, guide)
+                _sync(device)
+                times.append(time.perf_counter() - t)
+            wall = statistics.median(times)
+            its = float(res.iterations.double().sum())
+            evals = float(res.evaluations.double().sum())
+            row[label] = {"time_s": wall, "iterations_sum": its, "evaluations_sum": evals,
+                          "status_counts": {s: res.status_names.count(s) for s in sorted(set(res.status_names))},
+                          "waypoint_iters_per_s": its * init.shape[1] / wall}
+        row["speedup"] = row["eager"]["time_s"] / row["compiled"]["time_s"]
+        results[name] = row
+    return results
+
+
+def bench_peer(convergence: dict, cases) -> dict:
+    """PyRoki (Levenberg–Marquardt in JAX, :mod:`tgo.experiments.peer`) on the planar Fig. 2
+    scenes, beside tgo's and CHOMP's LM plans of the convergence item of the same run, all
+    judged by tgo's dense check. Skipped (with the reason) where the ``peer`` extra is not
+    installed."""
+    from . import peer
+
+    if not peer.pyroki_available():
+        return {"skipped": "PyRoki is not installed (pip install -e '.[peer]')"}
+    out: dict = {}
+    for case in cases:
+        if case not in ("planar_early", "planar_late"):
+            continue
+        row = {"pyroki": peer.plan_planar_pyroki(case.split("_", 1)[1])}
+        for method in ("tgo", "chomp"):
+            lm = convergence.get(f"{case}_{method}", {}).get("lm")
+            if lm:
+                row[f"{method}_lm_time_s"] = lm["time_s"]
+                row[f"{method}_over_pyroki_time"] = lm["time_s"] / row["pyroki"]["solve_s"]
+        out[case] = row
+    return out
+
+
 def run(cfg, progress: Callable[[str], None] = print) -> dict:
     """All items of the benchmark for the composed config ``cfg`` (see ``conf/bench.yaml``)."""
     torch.set_num_threads(int(cfg.threads))
@@ -517,6 +672,19 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
     out["block_banded_solve"] = bench_block_banded(int(cfg.block_banded_n), int(cfg.block_banded_dof),
                                                    [int(B) for B in block_sizes], repeats, dtype, device)
 
+    progress("evaluation")
+    ev = cfg.evaluation
+    ev_cases = evaluation_cases(list(ev.quick_cases if quick else ev.cases), dtype, device)
+    out["evaluation"] = bench_evaluation(ev_cases, int(ev.order), repeats, device)
+    plan_cases = {k: ev_cases[k] for k in (ev.quick_plan_cases if quick else ev.plan_cases)}
+    out["compiled_plans"] = bench_compiled_plans(plan_cases, max(3, repeats // 3), device)
+    single = [r for r in out["compiled_plans"].values() if r["B"] == 1]
+    if single:
+        base = single[0]["eager"]["waypoint_iters_per_s"]
+        for r in out["compiled_plans"].values():
+            r["compiled_over_eager_B1_throughput"] = r["compiled"]["waypoint_iters_per_s"] / base
+            r["eager_over_eager_B1_throughput"] = r["eager"]["waypoint_iters_per_s"] / base
+
     progress("memory")
     big = max(sizes)
     # before the convergence item: a child's peak RSS starts from this process's (it is inherited at fork)
@@ -528,6 +696,10 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
     out["convergence"] = bench_convergence(cases, list(conv.methods),
                                            int(conv.quick_covariant_iterations if quick else conv.covariant_iterations),
                                            int(conv.repeats), device)
+
+    if cfg.peer:
+        progress("peer")
+        out["peer"] = bench_peer(out["convergence"], list(conv.quick_cases if quick else conv.cases))
 
     progress("bookshelf")
     out["bookshelf"] = bookshelf(cfg, robot, dtype, device, quick)
@@ -634,6 +806,25 @@ def summary(result: dict) -> str:
                      f"{v['lm']['status_counts']}), covariant {v['covariant']['time_s']:.2f} s "
                      f"({v['covariant']['iterations_median']:.0f} it, {v['covariant']['status_counts']}): "
                      f"{v['speedup']:.1f}x, cost ratio {v['final_cost_ratio_covariant_over_lm']:.5f}")
+    for k, v in result.get("evaluation", {}).items():
+        if "skipped" in v:
+            lines.append(f"evaluation {k}: {v['skipped']}")
+            continue
+        lines.append(f"evaluation {k}: eager {v['eager_ms']:.2f} ms, compiled {v['compiled_ms']:.2f} ms "
+                     f"({v['compiled_over_eager']:.2f}x; first call {v['first_call_s']:.1f} s), kernel {v['kernel_ms']:.2f} ms, "
+                     f"stream {v['stream_ms']:.3f} ms: compiled/kernel {v['compiled_over_kernel']:.1f}, "
+                     f"compiled/stream {v['compiled_over_stream']:.1f}")
+    for k, v in result.get("compiled_plans", {}).items():
+        lines.append(f"compiled plan {k}: eager {v['eager']['time_s']:.3f} s, compiled {v['compiled']['time_s']:.3f} s "
+                     f"({v['speedup']:.2f}x; first {v['first_compiled_plan_s']:.1f} s), "
+                     f"{v['compiled']['waypoint_iters_per_s']:.0f} waypoint-iterations/s")
+    for k, v in result.get("peer", {}).items():
+        if isinstance(v, dict):
+            r = v["pyroki"]
+            lines.append(f"peer {k}: PyRoki {r['iterations']} it, {r['solve_s']:.3f} s (compile {r['compile_s']:.1f} s), "
+                         f"collision-free {r['collision_free']}; tgo/PyRoki time {v.get('tgo_over_pyroki_time', float('nan')):.3f}")
+        else:
+            lines.append(f"peer: {v}")
     m = result["memory"]["largest_batch"]
     lines.append(f"memory: B={m['B']} peak RSS {m.get('peak_rss_mb', float('nan')):.0f} MB")
     for k, v in result["bookshelf"].items():
