@@ -42,6 +42,7 @@ optimizer:
   gradient: exact        # exact (gradient of the discretized cost) | functional (eqs. 17, 25) | autograd
   limit_iterations: 10
   trials_per_round: 1    # covariant: line-search step sizes evaluated per call (same plan; 2 is faster for single plans)
+  compile: false         # one torch.compile graph for the evaluation (pays off over many plans; the first compiles)
 
 tgo:
   margin_scale: 1.0      # ε of eq. 16

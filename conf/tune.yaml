@@ -30,6 +30,7 @@ planner:             # null = the avoidance set's own planner settings (as the e
   subsamples: null
   gradient: null
   max_backtracks: null
+  compile: null       # true: one compiled graph for the evaluation, reused by every generation
 heldout: true        # evaluate θ̂ and θ* on the held-out scenes too
 checkpoint: checkpoint.json   # in the run dir; rerunning with the same hydra.run.dir resumes; null = off
 threads: 1

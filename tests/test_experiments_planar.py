@@ -107,3 +107,17 @@ def test_joblib_launcher_sweep(tmp_path):
     assert len(runs) == 2
     planners = {json.loads((r / "metrics.json").read_text())["planner"] for r in runs}
     assert planners == {"tgo", "chomp"}
+
+
+def test_every_planner_setting_is_reachable_from_the_hydra_blocks():
+    """The `optimizer`, `tgo` and `chomp` blocks (with `weights` and `planner`) cover every
+    PlannerConfig field, so no planner setting is out of reach of the experiments."""
+    import dataclasses
+
+    from tgo.experiments.config import ChompParams, OptimizerConfig, TgoParams
+    from tgo.planner import PlannerConfig
+
+    hydra_fields = {f.name for c in (OptimizerConfig, TgoParams) for f in dataclasses.fields(c)}
+    hydra_fields |= {"method", "weights", "chomp_margin"}  # planner group, weights group, chomp.margin
+    assert {f.name for f in dataclasses.fields(ChompParams)} == {"margin"}
+    assert hydra_fields == {f.name for f in dataclasses.fields(PlannerConfig)}

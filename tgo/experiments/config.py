@@ -121,6 +121,7 @@ class OptimizerConfig:
     gradient: GradientName = GradientName.exact
     limit_iterations: int = 10
     trials_per_round: int = 1
+    compile: bool = False
 
 
 @dataclasses.dataclass

@@ -50,6 +50,7 @@ class TunePlannerConfig:
     subsamples: Optional[int] = None
     gradient: Optional[GradientName] = None
     max_backtracks: Optional[int] = None
+    compile: Optional[bool] = None  # one compiled graph for the evaluation, reused by every generation
 
 
 @dataclasses.dataclass
