@@ -176,15 +176,16 @@ def test_without_a_working_compiler_plans_eagerly_with_one_warning(monkeypatch):
 
     planner, init, scene, guide = _planar(iterations=3)
     eager = planner.plan(init, scene, guide)
-    monkeypatch.setattr(inductor_config.cpp, "cxx", ("/nonexistent/c++",))
     monkeypatch.setattr(planner_module, "_COMPILED", {})
     torch._dynamo.reset()
     compiled = tgo.Planner(planner.robot, dataclasses.replace(planner.config, compile=True))
-    with warnings.catch_warnings(record=True) as caught:
+    # inductor's own patch, undone on exit (monkeypatch would delete the setting: cpp is a class)
+    with inductor_config.patch({"cpp.cxx": ("/nonexistent/c++",)}), warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = compiled.plan(init, scene, guide)
         again = compiled.plan(init, scene, guide)
     torch._dynamo.reset()
+    assert inductor_config.cpp.cxx != ("/nonexistent/c++",)  # the compiler setting is back
     messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
     assert len(messages) == 1 and "compiling failed on cpu" in messages[0], messages
     for r in (res, again):
