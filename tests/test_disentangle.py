@@ -219,7 +219,9 @@ def test_script_end_to_end_writes_its_outputs(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("scene", ["mid", "end"])
 def test_tgo_succeeds_in_both_scenes(tmp_path, scene):
-    """The issue's must-show items, at the shipped settings (about 15-40 s each)."""
+    """tgo succeeds (winding, collision-free, within limits, end error) at the shipped settings; it
+    deviates less than CHOMP over the loop in the mid scene and mostly near the end in the end
+    scene (about 15-40 s each)."""
     cfg = composed([f"panda_scene={scene}", "rerun=false", "figures=false"])
     m = D.run(cfg, tmp_path, progress=False)
     chomp = m["comparison"]["chomp"]

@@ -523,7 +523,7 @@ class TuningResult:
     the best L up to g; ``mean_history[g]``: the CMA-ES mean after g as weights (4,);
     ``penalties``: candidates whose L was not finite (replaced by the penalty);
     ``resumed_from``: generations replayed from a checkpoint (0 for a fresh run); ``errors``: the
-    first 20 messages of planner calls that raised in this session (their candidates penalised)."""
+    first 20 messages of planner calls that raised during this tuning run (their candidates penalised)."""
 
     theta_best: np.ndarray
     best_L: float

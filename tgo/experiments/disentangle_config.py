@@ -61,7 +61,8 @@ class VoxelConfig:
 
 @dataclasses.dataclass
 class SuccessConfig:
-    """Task success (Sec. 6 of the issue): winding, dense collision check, limits, end error."""
+    """When a disentangling plan counts as a success: it winds around the can, passes the dense
+    collision check, stays within the joint limits and ends near the demonstrated end."""
 
     winding_min: float = 0.9  # turns around the can axis during the loop phase
     end_tolerance: float = 0.05  # m, final TCP from the predicted end
