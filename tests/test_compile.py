@@ -177,6 +177,7 @@ def test_without_a_working_compiler_plans_eagerly_with_one_warning(monkeypatch):
     planner, init, scene, guide = _planar(iterations=3)
     eager = planner.plan(init, scene, guide)
     monkeypatch.setattr(planner_module, "_COMPILED", {})
+    monkeypatch.setattr(planner_module, "_COMPILE_FAILED", set())
     torch._dynamo.reset()
     compiled = tgo.Planner(planner.robot, dataclasses.replace(planner.config, compile=True))
     # inductor's own patch, undone on exit (monkeypatch would delete the setting: cpp is a class)

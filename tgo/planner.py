@@ -589,7 +589,7 @@ class Planner:
                 try:
                     return fn(self, traj, terms, weights, order)
                 except torch._dynamo.exc.BackendCompilerFailed as e:  # e.g. no working C++ compiler
-                    _COMPILED[traj.device.type] = None
+                    _COMPILE_FAILED.add(traj.device.type)
                     _warn_eager(f"compiling failed on {traj.device.type} ({_first_line(e)}); every planner of "
                                 "this process plans eagerly there from now on")
                 except torch._dynamo.exc.TorchDynamoException as e:  # a graph break, e.g. a user term's host sync
@@ -922,7 +922,8 @@ class _State:
 
 
 # ---------------------------------------------------------------------- the compiled evaluation
-_COMPILED: dict = {}  # (device type, robot, settings) -> compiled evaluation; device type -> None after a failure
+_COMPILED: dict = {}  # (device type, robot id, settings) -> (robot, compiled evaluation)
+_COMPILE_FAILED: set = set()  # device types where compiling failed: eager from then on
 
 
 def _evaluate(planner: "Planner", traj: Tensor, terms, weights: Tensor, order: int) -> Evaluation:
@@ -945,11 +946,11 @@ def compiled_evaluation(planner: "Planner", device: torch.device | str):
 
     On CPU the C++ code is generated without SIMD (``cpp.simdlen = 1``): the innermost
     dimensions are 2-3 task coordinates or D joints, which vector lanes of 4-8 doubles waste
-    (the planar evaluation ran 3× slower vectorized). On CUDA the graph is captured as a CUDA
+    (the planar evaluation ran about 2× slower vectorized). On CUDA the graph is captured as a CUDA
     graph (``mode="reduce-overhead"``), and its outputs are copied out, because the next replay
     reuses their memory."""
     kind = torch.device(device).type
-    if kind in _COMPILED and _COMPILED[kind] is None:
+    if kind in _COMPILE_FAILED:
         return None
     cfg = planner.config
     key = (kind, id(planner.robot), cfg.subsamples, cfg.method, cfg.gradient)

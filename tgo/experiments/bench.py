@@ -418,8 +418,6 @@ def bench_convergence(cases: dict, methods, covariant_iterations: int, repeats: 
     of ``covariant_iterations``, their statuses, iterations, evaluations and final costs, the
     speed-up (covariant time / LM time), the final-cost ratio, and the time the covariant step
     took to come within 1 % of the LM plan's final cost (None if it never did)."""
-    import dataclasses as dc
-
     from .config import planner_config
 
     results: dict = {}
@@ -429,9 +427,9 @@ def bench_convergence(cases: dict, methods, covariant_iterations: int, repeats: 
             row = {"B": int(init.shape[0]), "N": int(init.shape[1]), "dof": int(init.shape[2])}
             lm_times = []
             for _ in range(repeats):
-                lm, _, wall = _timed_plan(Planner(robot, dc.replace(base, step="lm")), init, scene, guide, device)
+                lm, _, wall = _timed_plan(Planner(robot, dataclasses.replace(base, step="lm")), init, scene, guide, device)
                 lm_times.append(wall)
-            cov, stamps, cov_wall = _timed_plan(Planner(robot, dc.replace(base, step="covariant", iterations=covariant_iterations)),
+            cov, stamps, cov_wall = _timed_plan(Planner(robot, dataclasses.replace(base, step="covariant", iterations=covariant_iterations)),
                                                 init, scene, guide, device)
             c_lm, c_cov = lm.cost[:, -1].double(), cov.cost.double()  # (B,), (B, T+1)
             within = (c_cov.sum(0) <= 1.01 * c_lm.sum()).nonzero()  # the batch's total cost, pass by pass
@@ -558,11 +556,9 @@ def bench_compiled_plans(cases: dict, repeats: int, device) -> dict:
     """Whole LM plans, eager against ``compile: true`` (after a first, compiling plan), with
     the same statuses and iterations: waypoint-iterations/s of both, and the ratio of the
     batched compiled throughput to the eager B = 1 plan's."""
-    import dataclasses as dc
-
     results: dict = {}
     for name, (planner, init, scene, guide) in cases.items():
-        comp = Planner(planner.robot, dc.replace(planner.config, compile=True))
+        comp = Planner(planner.robot, dataclasses.replace(planner.config, compile=True))
         t = time.perf_counter()
         comp.plan(init, scene, guide)
         first = time.perf_counter() - t
