@@ -79,6 +79,14 @@ evaluation:
   plan_cases: [planar_B1_N60, planar_B64_N60]
   quick_plan_cases: [planar_B1_N60]
 
+# the broad phase of tgo.broadphase: one evaluation against large point clouds, plain search and grid
+broad_phase:
+  waypoints: 64
+  subsamples: 2
+  table: [3.0, 2.0]      # a floor scan at z = 0 around the robot (m), voxelized at `voxel`
+  voxel: 0.02
+  clouds: [panda_scenes/mid_can.ply, panda_scenes/mid_obstacles.ply]   # the CLI example's, under tgo/data
+
 peer: true               # PyRoki on the planar Fig. 2 scenes, where installed (pip install -e ".[peer]")
 
 hydra:

@@ -1,6 +1,7 @@
 """The same computations on CUDA and on the CPU (skipped without a GPU; scripts/gpu_check.sh runs
 them when a GPU machine is lent). Everything follows the inputs' device: no code changes."""
 
+import numpy as np
 import pytest
 import torch
 
@@ -99,3 +100,15 @@ def test_compiled_plan_on_cuda_equals_eager():
     comp = tgo.Planner(robot, dataclasses.replace(cfg, compile=True)).plan(init, scene, guide)
     assert torch.equal(comp.status, eager.status) and torch.equal(comp.iterations, eager.iterations)
     assert float((comp.trajectory - eager.trajectory).abs().max()) < 1e-7
+
+
+def test_broad_phase_on_cuda_equals_cpu():
+    rng = np.random.default_rng(0)
+    c = torch.tensor(rng.uniform([0.0, -0.5, 0.0], [1.5, 0.5, 0.02], size=(6000, 3)))
+    scene = tgo.Scene.spheres(c, torch.full((6000,), 0.01, dtype=torch.float64)).broad_phase(0.04)
+    assert "cell_slots" in scene.primitives["sphere"]
+    q = torch.rand(1, 2000, 3, dtype=torch.float64) * torch.tensor([1.6, 1.1, 0.3], dtype=torch.float64)
+    d, g = scene.signed_distance(q)
+    dc, gc = scene.to(device="cuda").signed_distance(q.cuda())
+    within = d < 0.04
+    torch.testing.assert_close(dc.cpu()[within], d[within], rtol=0, atol=1e-5)

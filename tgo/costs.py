@@ -406,9 +406,13 @@ class ObstacleCost(CostTerm):
             raise ValueError(f"obstacle cost: scene is {scene.dim}-D but robot '{robot.name}' works in {robot.task_dim}-D")
         if gradient not in OBSTACLE_GRADIENTS:
             raise ValueError(f"obstacle cost: expected gradient in {list(OBSTACLE_GRADIENTS)}, got '{gradient}'")
-        self.scene = scene
         self.margin = margin
         self.gradient = gradient
+        # the cost vanishes beyond the margin: distances are needed exactly only within the largest
+        # margin plus the largest body-sphere radius, which lets large point clouds skip far spheres
+        radii = robot.radii(torch.zeros((), dtype=torch.float64))
+        reach = (float(margin.max()) if isinstance(margin, Tensor) else float(margin)) + (float(radii.max()) if radii.numel() else 0.0)
+        self.scene = scene.broad_phase(reach)
 
     def _margin(self, like: Tensor, num_waypoints: int, subsamples: int) -> Tensor:
         m = self.margin

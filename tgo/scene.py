@@ -29,6 +29,8 @@ from typing import Callable, Sequence
 import torch
 from torch import Tensor
 
+from .broadphase import GRID_KEYS, build_grid, nearest_candidates
+
 __all__ = ["Scene", "SDF_FUNCTIONS", "FAR"]
 
 FAR = 1.0e6  # distance reported where a scene has no obstacle (m); finite so costs never see inf
@@ -92,24 +94,29 @@ def _sphere_sdf_large(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor
     """Sphere sets with many members (point clouds). The nearest sphere is searched with
     ``torch.cdist`` in float32 (in chunks of the points, no (B, Q, K, P) tensor), then its distance
     and gradient are evaluated exactly in the points' dtype. Where two spheres are within float32
-    round-off (~1e-6 m) of each other either may be picked, which changes d by at most that."""
+    round-off (~1e-6 m) of each other either may be picked, which changes d by at most that.
+    A scene made by :meth:`Scene.broad_phase` searches only the grid cells within its reach
+    (:mod:`tgo.broadphase`)."""
     centers, radii, valid = params["centers"], params["radii"], params["valid"]
     B, Q, P = points.shape
     K = valid.shape[1]
     if K == 0 or Q == 0:
         return points.new_full((B, Q), FAR), torch.zeros_like(points)
-    low = torch.float32 if points.dtype == torch.float64 else points.dtype
-    c32, r32 = centers.to(low), radii.to(low)[:, :, None]
-    # padding spheres (invalid) are pushed out of the search by +inf; no host-side test of
-    # whether there are any, so the search has the same operations for every batch
-    r32 = torch.where(valid[:, :, None], r32, torch.full_like(r32, -float("inf")))
-    step = max(1, SEARCH_ELEMENTS // max(B * K, 1))
-    p32 = points.to(low)
-    ks = []
-    for i in range(0, Q, step):
-        dk = torch.cdist(c32, p32[:, i : i + step]).sub_(r32)  # (B, K, q): reducing over dim 1 is ~2x faster on CPU
-        ks.append(dk.min(1).indices)
-    k = ks[0] if len(ks) == 1 else torch.cat(ks, 1)
+    if "cell_slots" in params:  # hashed for a reach (Scene.broad_phase): the cells around each point
+        k = nearest_candidates(points, centers, radii, params)
+    else:
+        low = torch.float32 if points.dtype == torch.float64 else points.dtype
+        c32, r32 = centers.to(low), radii.to(low)[:, :, None]
+        # padding spheres (invalid) are pushed out of the search by +inf; no host-side test of
+        # whether there are any, so the search has the same operations for every batch
+        r32 = torch.where(valid[:, :, None], r32, torch.full_like(r32, -float("inf")))
+        step = max(1, SEARCH_ELEMENTS // max(B * K, 1))
+        p32 = points.to(low)
+        ks = []
+        for i in range(0, Q, step):
+            dk = torch.cdist(c32, p32[:, i : i + step]).sub_(r32)  # (B, K, q): reducing over dim 1 is ~2x faster on CPU
+            ks.append(dk.min(1).indices)
+        k = ks[0] if len(ks) == 1 else torch.cat(ks, 1)
     near = _gather({n: params[n] for n in ("centers", "radii", "valid")}, k)
     diff = points - near["centers"]
     norm = torch.linalg.vector_norm(diff, dim=-1)
@@ -203,7 +210,7 @@ def _cylinder_sdf(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor, Te
 
 
 def _sphere_dispatch(points: Tensor, params: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-    if params["valid"].shape[1] > EXACT_SPHERES:
+    if params["valid"].shape[1] > EXACT_SPHERES or "cell_slots" in params:
         return _sphere_sdf_large(points, params)
     return _sphere_sdf(points, params)
 
@@ -335,12 +342,35 @@ class Scene:
         dtype = points.dtype if isinstance(points, Tensor) and points.is_floating_point() else torch.float64
         return cls.spheres(torch.as_tensor(centers, dtype=dtype), torch.as_tensor(radii, dtype=dtype))
 
+    def broad_phase(self, reach: float) -> "Scene":
+        """This scene for queries that need distances exact only within ``reach`` (m), such as an
+        obstacle cost that vanishes beyond its margin: large sphere sets (point clouds) are
+        hashed into a grid once (:func:`tgo.broadphase.build_grid`), so that a sphere farther than
+        the reach from a point costs that point no search. Within the reach the distances and gradients equal
+        those of this scene; beyond it they are at least ``reach`` (or ``FAR``). Returns ``self``
+        where the grid would not save work. Report clearances with the scene itself."""
+        prims = dict(self.primitives)
+        sph = prims.get("sphere")
+        if sph is None or any(n in sph for n in GRID_KEYS):
+            return self
+        grid = build_grid(sph["centers"], sph["radii"], sph["valid"], float(reach))
+        if grid is None:
+            return self
+        prims["sphere"] = {**sph, **grid}
+        return Scene(prims, self.dim)
+
+    def _check_plain(self, what: str) -> None:
+        if any(n in p for p in self.primitives.values() for n in GRID_KEYS):
+            raise ValueError(f"scene: cannot {what} a scene made by broad_phase(); {what} the original scenes")
+
     @staticmethod
     def merge(scenes: Sequence["Scene"]) -> "Scene":
         """One scene holding the obstacles of all ``scenes`` (same problems: batch B or 1 each);
         primitives of one type are concatenated."""
         if not scenes:
             raise ValueError("scene: expected at least one scene to merge")
+        for s in scenes:
+            s._check_plain("merge")
         dims = {s.dim for s in scenes}
         if len(dims) != 1:
             raise ValueError(f"scene: expected scenes of one dimension, got {sorted(dims)}")
@@ -363,6 +393,8 @@ class Scene:
         """One batched scene from single-problem scenes, padding each type to the largest count."""
         if not scenes:
             raise ValueError("scene: expected at least one scene to stack")
+        for s in scenes:
+            s._check_plain("stack")
         dims = {s.dim for s in scenes}
         if len(dims) != 1:
             raise ValueError(f"scene: expected scenes of one dimension, got {sorted(dims)}")

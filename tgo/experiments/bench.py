@@ -29,6 +29,7 @@ Timings use ``torch.set_num_threads(threads)``; a quick mode shrinks repeats and
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import resource
@@ -552,6 +553,43 @@ def bench_evaluation(cases: dict, order: int, repeats: int, device) -> dict:
     return results
 
 
+def bench_broad_phase(spec, repeats: int, dtype, device) -> dict:
+    """One order-2 evaluation of a Panda CHOMP problem (B = 1) against large point clouds, with
+    the scene's plain search (every body point against every obstacle sphere) and with the grid
+    of :mod:`tgo.broadphase`: a floor scan around the robot (``table`` m, voxel ``voxel``), and the CLI
+    example's two clouds (can and box), where the grid declines (too compact to save work)."""
+    from .. import broadphase
+    from ..pointcloud import load_point_cloud
+
+    robot = Robot.builtin("panda")
+    init, _ = panda_problems(robot, 1, int(spec.waypoints), 0, dtype=dtype, device=device)
+    planner = Planner(robot, PlannerConfig(method="chomp", weights=[1.0, 1000.0, 0.0, 0.0], subsamples=int(spec.subsamples)))
+    lam = planner._weights(None, 1, init)
+    (lx, ly), v = spec.table, float(spec.voxel)
+    grid = torch.stack(torch.meshgrid(torch.arange(-lx / 2, lx / 2, v), torch.arange(-ly / 2, ly / 2, v), indexing="ij"), -1).reshape(-1, 2)
+    table = torch.cat([grid, torch.zeros(len(grid), 1)], 1).to(dtype)
+    data = Path(__file__).resolve().parents[1] / "data"
+    clouds = [torch.as_tensor(load_point_cloud(data / f), dtype=dtype) for f in spec.clouds]
+    scenes = {"table": Scene.from_points(table, v), "cli_clouds": Scene.from_points(torch.cat(clouds), 0.02)}
+    out = {}
+    for name, scene in scenes.items():
+        scene = scene.to(device=device, dtype=dtype)
+        row = {"obstacle_spheres": int(scene.primitives["sphere"]["valid"].shape[1])}
+        for mode in ("plain", "grid"):
+            with contextlib.nullcontext() if mode == "grid" else broadphase.plain_search():
+                terms = planner.build_terms(scene, None, init, lam)
+            sph = terms[1].scene.primitives["sphere"]
+            if mode == "grid":
+                row["grid_used"] = "cell_slots" in sph
+                row["cell_capacity"] = int(sph["cell_slots"].shape[1]) if row["grid_used"] else None
+            value = planner.evaluate(init, terms, lam, 2)
+            row[f"{mode}_cost"] = float(value[0].sum())
+            row[f"{mode}_ms"] = 1e3 * statistics.median(timeit(lambda: (planner.evaluate(init, terms, lam, 2), _sync(device)), repeats))
+        row["grid_over_plain"] = row["grid_ms"] / row["plain_ms"]
+        out[name] = row
+    return out
+
+
 def bench_compiled_plans(cases: dict, repeats: int, device) -> dict:
     """Whole LM plans, eager against ``compile: true`` (after a first, compiling plan), with
     the same statuses and iterations: waypoint-iterations/s of both, and the ratio of the
@@ -680,6 +718,9 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
         for r in out["compiled_plans"].values():
             r["compiled_over_eager_B1_throughput"] = r["compiled"]["waypoint_iters_per_s"] / base
             r["eager_over_eager_B1_throughput"] = r["eager"]["waypoint_iters_per_s"] / base
+
+    progress("broad_phase")
+    out["broad_phase"] = bench_broad_phase(cfg.broad_phase, repeats, dtype, device)
 
     progress("memory")
     big = max(sizes)
