@@ -34,6 +34,7 @@ weights:
   man: 0.0
 
 optimizer:
+  cost_scale: raw        # raw: eq. 10 as written | normalized: weights that carry over between robots (README)
   step: lm               # lm (Levenberg–Marquardt damped by the metric) | covariant (eq. 30 with a line search)
   iterations: 200        # accepted steps at most
   damping: 1.0           # lm: initial μ of (H + μM)δ = −∇C (μ = 1: the covariant step η = 1 where H = 0)

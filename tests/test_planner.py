@@ -216,3 +216,28 @@ def test_trials_per_round_plan_exactly_as_one_at_a_time(setup, method, trials):
     assert bool((ref.iterations < 150).any()) and "stalled" in ref.status_names  # some line search failed
     for name in ("trajectory", "cost", "iterations", "status", "backed_off", "collision_free"):
         assert torch.equal(getattr(got, name), getattr(ref, name)), name
+
+
+def test_normalized_cost_scale_divides_by_the_demonstrations_own_smoothness():
+    robot, guide = planar_guide()
+    scene = obstacle_on_mean(guide, 0.5)
+    raw = tgo.Planner(robot, tgo.PlannerConfig(method="tgo", weights=PLANAR_WEIGHTS))
+    norm = tgo.Planner(robot, tgo.PlannerConfig(method="tgo", weights=PLANAR_WEIGHTS, cost_scale="normalized"))
+    init = guide.mean_q.clone()
+    assert torch.equal(raw.cost_scales(init, guide), torch.ones(1, 4, dtype=init.dtype))
+    scales = norm.cost_scales(init, guide)
+    smooth_of_mean = tgo.SmoothnessCost()(guide.mean_q)  # the term itself, on the mean
+    torch.testing.assert_close(scales[:, 0], 1.0 / smooth_of_mean, rtol=1e-12, atol=0)
+    assert scales[0, 2] == 2.0 / robot.task_dim and scales[0, 1] == 1.0 and scales[0, 3] == 1.0
+    result = norm.plan(init, scene, guide)
+    theta = PLANAR_WEIGHTS.as_tensor(init) * scales[0]
+    terms = torch.stack([result.costs[n][:, -1] for n in norm.term_names], -1)
+    torch.testing.assert_close(result.cost[:, -1], (terms * theta).sum(-1), rtol=1e-12, atol=0)
+    # without a guide the reference is the straight line: ½‖q_goal − q_start‖²
+    chomp = tgo.Planner(robot, tgo.PlannerConfig(method="chomp", weights=PLANAR_WEIGHTS, cost_scale="normalized"))
+    line = 0.5 * (init[:, -1] - init[:, 0]).pow(2).sum(-1)
+    torch.testing.assert_close(chomp.cost_scales(init)[:, 0], 1.0 / line, rtol=1e-12, atol=0)
+    still = init[:, :1].expand(-1, init.shape[1], -1).clone()  # start = goal: the raw weight is kept
+    assert chomp.cost_scales(still)[0, 0] == 1.0
+    with pytest.raises(ValueError, match="cost_scale|CostScale"):
+        tgo.PlannerConfig(cost_scale="per_robot")

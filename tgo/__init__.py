@@ -27,6 +27,7 @@ from .costs import CostTerm, DemonstrationCost, ManipulabilityCost, ObstacleCost
 from .demos import Demonstrations
 from .distribution import ConditionalDistribution, TrajectoryDistribution
 from .planner import (
+    CostScale,
     GradientSource,
     Method,
     PlanResult,
@@ -56,6 +57,7 @@ __all__ = [
     "BlockBandedCholesky",
     "BodySpheres",
     "ConditionalDistribution",
+    "CostScale",
     "CostTerm",
     "DemonstrationCost",
     "Demonstrations",

@@ -60,6 +60,7 @@ __all__ = [
     "GradientSource",
     "SigmaStat",
     "PlanStatus",
+    "CostScale",
     "Weights",
     "PlannerConfig",
     "PlanResult",
@@ -105,6 +106,15 @@ class SigmaStat(_Choice):
 
     STD = "std"  # sqrt of the largest diagonal element: a length, so ε·σ is a margin in metres
     VARIANCE = "variance"  # the largest diagonal element itself (m²), the literal reading of the paper
+
+
+class CostScale(_Choice):
+    """How the weights θ meet the terms (``PlannerConfig.cost_scale``)."""
+
+    RAW = "raw"  # C = Σ θ_i c_i, the paper's eq. 10 (each term in its own units)
+    # smoothness relative to the demonstrations' mean (or the straight line), the demonstration
+    # term per task dimension: weights that carry over between robots, units and durations
+    NORMALIZED = "normalized"
 
 
 class PlanStatus(enum.IntEnum):
@@ -153,6 +163,16 @@ class PlannerConfig:
     every tgo margin (m); ``chomp_margin``: CHOMP's constant margin (m); ``subsamples``:
     obstacle-cost samples per segment; ``gradient``: :class:`GradientSource`.
 
+    Cost scale (:class:`CostScale`): ``raw`` is eq. 10 as written, C = Σ θ_i c_i. ``normalized``
+    divides, per problem and once per plan, the smoothness term by its value on the
+    demonstrations' mean joint trajectory (without a guide: on the straight line between start
+    and goal, ½‖q_goal − q_start‖²), and the demonstration term by P/2 (P task dimensions), so
+    that a plan as smooth as the demonstrations' mean costs θ_smooth, and one that keeps one
+    standard deviation from their mean all along costs θ_demo: the same weights then mean the same
+    trade-off on any robot, in any joint units and for any number of joints. The obstacle and
+    manipulability terms are in metres either way. ``PlanResult.cost`` is the total with the
+    scaled weights; ``PlanResult.costs`` are the terms themselves.
+
     Metric: ``k_w1``, ``k_w2`` of eq. 29; ``metric_normalize`` divides σ_e^max(t) by its maximum
     over the trajectory before eq. 29, and ``metric_floor`` bounds W/k_w1 from below, so W
     never underflows.
@@ -191,6 +211,7 @@ class PlannerConfig:
 
     method: str = "tgo"
     weights: Weights = dataclasses.field(default_factory=Weights)
+    cost_scale: str = "raw"
     margin_scale: float = 1.0
     sigma: str = "std"
     min_margin: float = 0.03
@@ -225,6 +246,7 @@ class PlannerConfig:
         self.step = Step.resolve(self.step)
         self.sigma = SigmaStat.resolve(self.sigma)
         self.gradient = GradientSource.resolve(self.gradient)
+        self.cost_scale = CostScale.resolve(self.cost_scale)
         if isinstance(self.weights, (list, tuple)):
             self.weights = Weights.from_sequence(self.weights)
         elif isinstance(self.weights, dict):
@@ -475,6 +497,25 @@ class Planner:
 
     def _sigma(self, var_max: Tensor) -> Tensor:
         return var_max if self.config.sigma is SigmaStat.VARIANCE else var_max.clamp_min(0).sqrt()
+
+    def cost_scales(self, init: Tensor, guide=None) -> Tensor:
+        """(B, T) factors applied to the weights by ``cost_scale`` (ones for ``raw``; see
+        :class:`PlannerConfig`): 1/c_smooth of the demonstrations' mean (or of the straight line
+        from ``init``'s start to its goal) for the smoothness term, 2/P for the demonstration term."""
+        B, T = init.shape[0], len(self.term_names)
+        scales = init.new_ones(B, T)
+        if self.config.cost_scale is CostScale.RAW:
+            return scales
+        if guide is not None:
+            ref = 0.5 * torch.diff(guide.mean_q.to(init), dim=1).pow(2).sum((1, 2)) * (init.shape[1] - 1)
+        else:
+            ref = 0.5 * (init[:, -1] - init[:, 0]).pow(2).sum(-1)
+        ref = ref.expand(B)
+        # a task that does not move (start = goal, a still mean) keeps the raw smoothness weight
+        smooth, demo = self.term_names.index("smooth"), self.term_names.index("demo")
+        scales[:, smooth] = torch.where(ref > 1e-12, 1.0 / ref.clamp_min(1e-12), torch.ones_like(ref))
+        scales[:, demo] = 2.0 / self.robot.task_dim
+        return scales
 
     def _weights(self, weights, B: int, like: Tensor) -> Tensor:
         """(B, T) weights of every term: ``weights`` gives the four built-in ones ((4,), (B, 4),
@@ -747,7 +788,7 @@ class Planner:
             raise ValueError(f"scene: expected {self.robot.task_dim}-D obstacles for robot '{self.robot.name}', got {scene.dim}-D")
         if guide is not None and guide.mean_ee.shape[0] not in (1, B):
             raise ValueError(f"guide: expected a batch of 1 or {B} distributions, got {guide.mean_ee.shape[0]}")
-        lam = self._weights(weights, B, like)
+        lam = self._weights(weights, B, like) * self.cost_scales(init, guide)
         terms = self.build_terms(scene, guide, like, lam)
         band = self.metric_band(guide, B, N, like)
         problem = Problem(terms, BandedCholesky(band), band, lam)

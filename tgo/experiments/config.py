@@ -61,6 +61,11 @@ class StepName(enum.Enum):
     covariant = "covariant"
 
 
+class CostScaleName(enum.Enum):
+    raw = "raw"
+    normalized = "normalized"
+
+
 @dataclasses.dataclass
 class PlannerGroup:
     method: PlannerName = PlannerName.tgo
@@ -100,8 +105,10 @@ class WeightsConfig:
 
 @dataclasses.dataclass
 class OptimizerConfig:
-    """The step and stopping settings of :class:`tgo.PlannerConfig` (same names, same meaning)."""
+    """The cost scale, step and stopping settings of :class:`tgo.PlannerConfig` (same names, same
+    meaning)."""
 
+    cost_scale: CostScaleName = CostScaleName.raw
     step: StepName = StepName.lm
     iterations: int = 200
     damping: float = 1.0
