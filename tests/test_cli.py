@@ -7,6 +7,7 @@ code 2, print its expected message on one error line, show no traceback and leav
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import shlex
@@ -66,7 +67,8 @@ def test_plan_writes_every_output(tmp_path, capsys):
     out = tmp_path / "run"
     obstacles = tmp_path / "scene.yaml"
     obstacles.write_text("spheres:\n  - {name: ball, center: [1.1, 0.5], radius: 0.1}\n")
-    code, stdout, stderr = run(["plan", *PLANAR, "--obstacles", obstacles, "--iterations", 60, "--out", out], capsys)
+    code, stdout, stderr = run(["plan", *PLANAR, "--obstacles", obstacles, "--iterations", 60, "--cost-scale", "raw",
+                                "--out", out], capsys)
     assert code == cli.EXIT_OK, stderr
     assert "collision-free" in stdout and "NOT" not in stdout
     assert sorted(p.name for p in out.iterdir()) == sorted(cli.OUTPUT_FILES)
@@ -97,16 +99,19 @@ def test_plan_writes_every_output(tmp_path, capsys):
 
 
 def test_a_plan_stuck_in_collision_says_so_and_seeds_escape_it(tmp_path, capsys):
-    """With the ball at (0.9, 0.6) the single default start ends in a local minimum where a
-    link stays pierced by the ball: exit 1, NOT collision-free, a hint to use --seeds, and the
-    status says how the optimizer ended. Four seeds find a collision-free plan."""
+    """With the ball at (0.9, 0.6) and the planar experiment's raw weights, the single default
+    start ends in a local minimum where a link stays pierced by the ball: exit 1, NOT
+    collision-free, a hint to use --seeds, and the status says how the optimizer ended. Four
+    seeds find a collision-free plan."""
     ball = tmp_path / "ball.yaml"
     ball.write_text("spheres:\n  - {name: ball, center: [0.9, 0.6], radius: 0.1}\n")
-    code, stdout, stderr = run(["plan", *PLANAR, "--obstacles", ball, "--out", tmp_path / "one", "--quiet"], capsys)
+    raw = ["--cost-scale", "raw"]
+    code, stdout, stderr = run(["plan", *PLANAR, *raw, "--obstacles", ball, "--out", tmp_path / "one", "--quiet"], capsys)
     m = json.loads((tmp_path / "one" / "metrics.json").read_text())
     assert code == cli.EXIT_COLLISION and "NOT collision-free" in stdout and m["collision_free"] is False
     assert m["status"] in ("converged", "max_iterations", "stalled") and "--seeds 4" in stderr
-    code, stdout, _ = run(["plan", *PLANAR, "--obstacles", ball, "--seeds", 4, "--out", tmp_path / "four", "--quiet"], capsys)
+    code, stdout, _ = run(["plan", *PLANAR, *raw, "--obstacles", ball, "--seeds", 4, "--out", tmp_path / "four", "--quiet"],
+                          capsys)
     m = json.loads((tmp_path / "four" / "metrics.json").read_text())
     assert code == cli.EXIT_OK and m["collision_free"] is True and m["status"] == "converged"
 
@@ -250,10 +255,12 @@ def test_shipped_cli_configs_are_valid(name):
     import argparse
 
     path = Path(__file__).parents[1] / "conf" / "cli" / f"{name}.yaml"
-    args = argparse.Namespace(config=str(path), method=None, iterations=None, weights=None, step=None, compile=None)
+    args = argparse.Namespace(config=str(path), method=None, iterations=None, weights=None, step=None, compile=None,
+                              cost_scale=None)
     cfg = cli.planner_config(args)
     data = yaml.safe_load(path.read_text())
     assert cfg.iterations == data["iterations"] and cfg.weights.obs == data["weights"]["obs"]
+    assert cfg.cost_scale.value == data["cost_scale"] == "raw"  # the experiments' weights, as they were tuned
 
 
 def test_step_and_compile_flags_override_the_config_file():
@@ -337,3 +344,18 @@ def test_readme_panda_example(tmp_path, capsys):
     assert printed in stdout, (printed, stdout)
     m = json.loads((out / "metrics.json").read_text())
     assert m["obstacles"] == {"sphere": 290} and m["status"] == "converged"
+
+
+def test_the_command_defaults_to_normalized_cost_scale(tmp_path):
+    """`tgo plan` without --config plans with cost_scale normalized and its own weights; a raw
+    scale without weights falls back to the library's (the planar experiment's) weights."""
+    base = ["plan", "--robot", "panda", "--demos", "d.npz", "--out", "o"]
+    cfg = cli.planner_config(cli.build_parser().parse_args(base))
+    assert cfg.cost_scale is tgo.CostScale.NORMALIZED
+    assert dataclasses.asdict(cfg.weights) == cli.NORMALIZED_WEIGHTS
+    cfg = cli.planner_config(cli.build_parser().parse_args([*base, "--cost-scale", "raw"]))
+    assert cfg.cost_scale is tgo.CostScale.RAW and cfg.weights == tgo.Weights()
+    own = tmp_path / "mine.yaml"
+    own.write_text("weights: {smooth: 2.0, obs: 500.0, demo: 3.0, man: 0.0}\n")
+    cfg = cli.planner_config(cli.build_parser().parse_args([*base, "--config", str(own)]))
+    assert cfg.cost_scale is tgo.CostScale.NORMALIZED and cfg.weights == tgo.Weights(2.0, 500.0, 3.0, 0.0)

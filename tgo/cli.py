@@ -97,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--method", choices=("tgo", "chomp"), default=None, help="tgo (default) or the CHOMP baseline")
     g.add_argument("--config", metavar="FILE", help="YAML file of planner settings (tgo.PlannerConfig fields)")
     g.add_argument("--weights", type=_finite, nargs=4, metavar=("SMOOTH", "OBS", "DEMO", "MAN"), help="cost weights")
+    g.add_argument("--cost-scale", choices=("raw", "normalized"), default=None,
+                   help="how the weights meet the terms: raw (eq. 10 as written) or normalized (smoothness "
+                        "relative to the demonstrations' mean, the demonstration term per task dimension)")
     g.add_argument("--iterations", type=int, help="iteration budget (default 200)")
     g.add_argument("--step", choices=("lm", "covariant"), default=None,
                    help="lm (Levenberg–Marquardt, default) or covariant (the paper's eq. 30)")
@@ -155,6 +158,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 # ====================================================================== plan
+# the weights of `tgo plan` where neither --config nor --weights sets them (with cost_scale:
+# normalized, its default): a plan as smooth as the demonstrations' mean, one standard deviation
+# from their mean, and the obstacle term in metres, on any robot
+NORMALIZED_WEIGHTS = {"smooth": 1.0, "obs": 1000.0, "demo": 1.0, "man": 0.0}
+
+
 def planner_config(args) -> "PlannerConfig":
     """PlannerConfig from ``--config`` (YAML, every key checked against the dataclass fields and
     their types; nothing is evaluated) and the command-line flags, which take precedence."""
@@ -210,6 +219,12 @@ def planner_config(args) -> "PlannerConfig":
         values["compile"] = args.compile
     if args.weights is not None:
         values["weights"] = Weights.from_sequence(args.weights)
+    if args.cost_scale is not None:
+        values["cost_scale"] = args.cost_scale
+    # the command's defaults are for a robot it has not seen: weights that carry over (see README)
+    values.setdefault("cost_scale", "normalized")
+    if str(values["cost_scale"]).lower() == "normalized":
+        values.setdefault("weights", Weights(**NORMALIZED_WEIGHTS))
     try:
         return PlannerConfig(**values)
     except ValueError as exc:
@@ -411,6 +426,8 @@ def _on_cpu(result):
 
 
 def _metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings, plan_s, total_s, duration) -> dict:
+    import torch
+
     from .metrics import smoothness
 
     traj = result.trajectory
@@ -429,7 +446,9 @@ def _metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings
         "cost_final": float(result.cost[0, -1]),
         "costs_final": {k: float(v[0, -1]) for k, v in result.costs.items()},
         "smoothness": float(smoothness(traj)[0]),
-        "ee_deviation_from_mean_m": {"max": float(dev.max()), "mean": float(dev.mean())},
+        "ee_deviation_from_mean_m": {"max": float(dev.max()), "mean": float(dev.mean()),
+                                     **{f"mean_{part}_third": float(d.mean()) for part, d in
+                                        zip(("first", "middle", "last"), torch.tensor_split(dev, 3))}},
         "plan_time_s": plan_s,
         "total_time_s": total_s,
         "duration_s": duration,
@@ -442,7 +461,7 @@ def _metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings
         "device": args.device,
         "seeds": {"count": args.seeds, "scale_rad": args.seed_scale, "random_seed": args.random_seed},
         "planner": {"method": cfg.method.value, "waypoints": int(traj.shape[1]), "iterations_budget": cfg.iterations,
-                    "weights": dataclasses.asdict(cfg.weights), "gradient": cfg.gradient.value, "step": cfg.step.value,
+                    "weights": dataclasses.asdict(cfg.weights), "cost_scale": cfg.cost_scale.value, "gradient": cfg.gradient.value, "step": cfg.step.value,
                     "tolerance": cfg.tolerance, "gradient_tolerance": cfg.gradient_tolerance},
         "warnings": warnings,
     }

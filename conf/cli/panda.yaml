@@ -2,6 +2,7 @@
 # rope-disentangling experiment (conf/disentangle.yaml). Keys are tgo.PlannerConfig fields; every
 # key and type is checked, nothing is evaluated.
 method: tgo
+cost_scale: raw          # the experiment's weights are for eq. 10 as written (tgo plan's default: normalized)
 weights: {smooth: 1.0, obs: 1000.0, demo: 1.0, man: 0.0}
 step: lm                 # lm (Levenberg–Marquardt damped by the metric) | covariant (eq. 30)
 iterations: 200
