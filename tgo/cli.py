@@ -80,7 +80,15 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--task-axes", type=int, nargs="+", help="URDF: world axes of the task space (planar robot: 0 1)")
     g = p.add_argument_group("demonstrations")
     g.add_argument("--demos", required=True, nargs="+",
-                   help="one .npz (tgo.Demonstrations.save) or one CSV per demonstration (time + joint columns)")
+                   help="one .npz (tgo.Demonstrations.save, or plain arrays: one (M, N, D) array or one (T, D) array "
+                        "per demonstration, FILE.npz:ARRAY to name it), one CSV per demonstration (time + joint "
+                        "columns), or ROS bags (.bag, .db3, .mcap, ROS 2 bag folders) of sensor_msgs/JointState")
+    g.add_argument("--topic", help="bags: the JointState topic (default: the bag's only one)")
+    g.add_argument("--split-gap", type=_finite, metavar="SECONDS",
+                   help="bags: a gap in time longer than this starts a new demonstration (default: one per bag)")
+    g.add_argument("--trim-still", type=_finite, default=None, metavar="RAD",
+                   help="bags: drop resting samples within this of the first/last sample, in every joint "
+                        "(default 0.001)")
     g.add_argument("--context", type=_finite, nargs="+", help="the task context to condition on (as many values as the demos')")
     g.add_argument("--align", choices=("dtw", "none"), default="dtw", help="time alignment of the demonstrations (default dtw)")
     g.add_argument("--smooth", type=_finite, default=0.0, help="Gaussian smoothing of the aligned demos, in samples (default 0)")
@@ -120,8 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
     p.set_defaults(func=cmd_plan)
 
-    q = sub.add_parser("info", help="summarize a demonstrations, scene, trajectory, URDF or .rrd file")
-    q.add_argument("file", help="a .npz, .csv, .yaml, point cloud, .urdf or .rrd file")
+    q = sub.add_parser("info", help="summarize a demonstrations, bag, scene, trajectory, URDF or .rrd file")
+    q.add_argument("file", help="a .npz, .csv, .yaml, point cloud, .urdf, .rrd file or a ROS bag")
     q.add_argument("--json", action="store_true", help="print the summary as JSON")
     q.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
     q.set_defaults(func=cmd_info)
@@ -271,7 +279,10 @@ def cmd_plan(args) -> int:
     robot = inputs.load_robot(args.robot, args.ee_link, args.body_spheres, dict(args.fixed_joint) or None, args.task_axes)
     _log(args, f"robot '{robot.name}': {robot.dof} joints, {robot.num_body_points} body spheres, end effector "
                f"'{robot.end_effector_link}'")
-    demos = inputs.load_demonstrations(args.demos, robot)
+    trim = inputs.DEFAULT_TRIM_STILL if args.trim_still is None else args.trim_still
+    demos = inputs.load_demonstrations(args.demos, robot, args.topic, args.split_gap, trim)
+    if "read_as" in demos.metadata:
+        _log(args, demos.metadata["read_as"])
     context, w = inputs.parse_context(args.context, demos)
     warnings += w
     cfg = planner_config(args)
@@ -479,14 +490,23 @@ def _write_outputs(folder: Path, robot, demos, aligned, cond, obstacles, result,
 def cmd_info(args) -> int:
     from .inputs import InputError
 
-    path = Path(args.file)
-    if not path.is_file():
+    from .inputs import npz_array_name
+
+    path, array = npz_array_name(Path(args.file))
+    if not path.is_file() and not (path / "metadata.yaml").is_file():
         raise InputError(f"{path}: file not found")
     suffix = path.suffix.lower()
     from .pointcloud import POINT_CLOUD_SUFFIXES
 
-    if suffix == ".npz":
-        summary = _info_npz(path)
+    from .bags import bag_info, is_bag
+
+    if is_bag(path):
+        try:
+            summary = bag_info(path)
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+    elif suffix == ".npz":
+        summary = _info_npz(path, array)
     elif suffix == ".rrd":
         summary = _info_rrd(path)
     elif suffix in (".yaml", ".yml"):
@@ -498,7 +518,7 @@ def cmd_info(args) -> int:
     elif suffix in POINT_CLOUD_SUFFIXES:
         summary = _info_cloud(path)
     else:
-        raise InputError(f"{path}: unsupported file type '{suffix}', expected .npz, .csv, .yaml, .urdf, .rrd or a point cloud")
+        raise InputError(f"{path}: unsupported file type '{suffix}', expected .npz, .csv, .yaml, .urdf, .rrd, a point cloud or a ROS bag")
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -527,12 +547,14 @@ def _read_npz_safely(path: Path) -> dict:
         raise InputError(str(exc)) from None
 
 
-def _info_npz(path: Path) -> dict:
+def _info_npz(path: Path, array: str | None = None) -> dict:
     from .demos import Demonstrations
     from .inputs import InputError
 
     data = _read_npz_safely(path)
-    if "meta" in data and any(k.startswith("traj_") for k in data):
+    if array is not None:
+        return _info_plain_npz(path, data, array)
+    if any(k in data for k in ("meta", "names", "metadata_json")):
         try:
             d = Demonstrations.load(path)
         except ValueError as exc:
@@ -550,7 +572,18 @@ def _info_npz(path: Path) -> dict:
         if "collision_free" in data:
             out["collision_free"] = bool(data["collision_free"])
         return out
-    return {"file": str(path), "kind": "npz arrays", "arrays": {k: f"{v.dtype} {list(v.shape)}" for k, v in data.items()}}
+    if not any(v.ndim in (2, 3) for k, v in data.items() if k != "contexts"):
+        return {"file": str(path), "kind": "npz arrays", "arrays": {k: f"{v.dtype} {list(v.shape)}" for k, v in data.items()}}
+    return _info_plain_npz(path, data, None)
+
+
+def _info_plain_npz(path: Path, data: dict, array: str | None) -> dict:
+    from .inputs import plain_npz_demonstrations
+
+    d, read_as = plain_npz_demonstrations(path, data, array)
+    return {"file": str(path), "kind": "demonstrations (plain arrays)", "read_as": read_as, "count": d.num_demos,
+            "dof": d.dof, "lengths": list(d.lengths), "context_dim": d.context_dim,
+            "arrays": {k: f"{v.dtype} {list(v.shape)}" for k, v in data.items()}}
 
 
 def _info_rrd(path: Path) -> dict:

@@ -30,7 +30,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-__all__ = ["Demonstrations"]
+__all__ = ["Demonstrations", "uniform_in_time"]
 
 FORMAT_VERSION = 1
 _META_KEY = "meta"  # int64 [format_version, M, D, has_contexts]
@@ -74,6 +74,13 @@ def _check_metadata(value: Any, where: str) -> None:
         f"got {type(value).__name__}"
     )
 
+
+
+def uniform_in_time(t: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Samples ``q`` (T, D) taken at strictly increasing times ``t`` (T,), linearly interpolated onto T
+    uniformly spaced times from ``t[0]`` to ``t[-1]`` (end points kept exactly)."""
+    grid = np.linspace(t[0], t[-1], len(t))  # (T,)
+    return np.stack([np.interp(grid, t, q[:, j]) for j in range(q.shape[1])], 1)  # (T, D)
 
 
 def read_npz(path: str | Path, what: str) -> dict[str, np.ndarray]:

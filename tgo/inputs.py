@@ -51,7 +51,7 @@ import yaml
 from torch import Tensor
 
 from .benchmarks import obstacle_scene, quaternion_matrix
-from .demos import Demonstrations
+from .demos import _CONTEXTS_KEY, Demonstrations, read_npz, uniform_in_time
 from .robot import BUILTIN_ROBOTS, BodySpheres, Robot, rpy_matrix
 from .scene import Scene
 
@@ -60,6 +60,7 @@ __all__ = [
     "ObstacleSet",
     "load_robot",
     "load_demonstrations",
+    "plain_npz_demonstrations",
     "duplicate_demonstrations",
     "parse_context",
     "load_obstacles",
@@ -317,9 +318,7 @@ def _read_demo_csv(path: Path, robot: Robot) -> tuple[np.ndarray, np.ndarray | N
         r = int(np.flatnonzero(dt <= 0)[0]) + 3
         _fail(f"demonstration CSV: {path}: the time column must increase strictly, it does not at row {r} "
               f"({t[r - 3]:.6g} -> {t[r - 2]:.6g})")
-    q = values[:, jcols]
-    grid = np.linspace(t[0], t[-1], len(t))
-    q = np.stack([np.interp(grid, t, q[:, j]) for j in range(q.shape[1])], 1)
+    q = uniform_in_time(t, values[:, jcols])
     context = None
     if ccols:
         c = values[:, ccols]
@@ -329,28 +328,158 @@ def _read_demo_csv(path: Path, robot: Robot) -> tuple[np.ndarray, np.ndarray | N
     return q, context, float(t[-1] - t[0])
 
 
-def load_demonstrations(paths: Sequence[str | Path], robot: Robot) -> Demonstrations:
-    """One ``.npz`` written by :meth:`tgo.Demonstrations.save`, or one CSV file per demonstration
-    (at least two; see the module docstring). Checks the joint count against ``robot``,
-    finite values, at least 2 demonstrations, no duplicates, and contexts on all or none."""
+_NATIVE_KEYS = ("meta", "names", "metadata_json")
+DEFAULT_TRIM_STILL = 1e-3  # rad (m for prismatic joints): resting samples of a bag's demonstration
+
+
+def npz_array_name(path: Path) -> tuple[Path, str | None]:
+    """``demos.npz:ARRAY`` names the array of a plain ``.npz`` to read as the demonstrations."""
+    head, sep, name = str(path).rpartition(":")
+    if sep and name and head.lower().endswith(".npz") and not path.exists():
+        return Path(head), name
+    return path, None
+
+
+def plain_npz_demonstrations(path: Path, data: dict[str, np.ndarray], array: str | None = None,
+                             robot: Robot | None = None) -> tuple[Demonstrations, str]:
+    """Demonstrations from a plain ``.npz``: one ``(M, N, D)`` array, or one ``(T_i, D)`` array per
+    demonstration (in the file's order), and an optional ``(M, S)`` array named ``contexts``;
+    ``array`` names the one demonstration array to read. Returns them and a line that says which
+    arrays were read as what."""
+    where = f"demonstrations: {path}"
+    hint = f"name the demonstration array as {path}:ARRAY"
+    if array is not None:
+        if array not in data:
+            _fail(f"{where}: no array '{array}', the file has {list(data)}")
+        arrays = {array: data[array]}
+    else:
+        arrays = {k: v for k, v in data.items() if k != _CONTEXTS_KEY}
+    for k, v in arrays.items():
+        if v.dtype.kind not in "fiu":
+            _fail(f"{where}: array '{k}' holds {v.dtype}, expected numbers; {hint}")
+        if v.ndim not in (2, 3):
+            _fail(f"{where}: array '{k}' has shape {v.shape}: expected one (M, N, D) array or one (T, D) array "
+                  f"per demonstration; {hint}")
+    if not arrays:
+        _fail(f"{where}: the file holds no demonstration arrays")
+    three = [k for k, v in arrays.items() if v.ndim == 3]
+    if three and len(arrays) > 1:
+        shapes = ", ".join(f"'{k}' {v.shape}" for k, v in arrays.items())
+        _fail(f"{where}: ambiguous: it holds {shapes}; keep one (M, N, D) array, or {hint}")
+    if three:
+        (key,) = three
+        trajs, names = list(arrays[key]), [f"{key}[{i}]" for i in range(len(arrays[key]))]
+        read_as = f"'{key}' {arrays[key].shape} as {len(trajs)} demonstrations"
+    else:
+        trajs, names = list(arrays.values()), list(arrays)
+        read_as = f"{len(trajs)} arrays {list(arrays)} as one demonstration each"
+    dof = robot.dof if robot is not None else trajs[0].shape[-1]
+    for name, t in zip(names, trajs):
+        if t.shape[-1] != dof:
+            who = f" for robot '{robot.name}'" if robot is not None else f" (as '{names[0]}')"
+            _fail(f"{where}: expected {dof} joints{who}, '{name}' has {t.shape[-1]} (shape {t.shape})")
+        if not np.isfinite(t).all():
+            i, j = _first_nonfinite_sample(t)
+            joint = f"joint '{robot.joint_names[j]}'" if robot is not None else f"joint {j}"
+            _fail(f"{where}: demonstration '{name}': expected finite values, got {t[i, j]} at sample {i} ({joint})")
+    if len(trajs) < 2:
+        _fail(f"{where}: expected at least 2 demonstrations, got {len(trajs)} ({read_as})")
+    contexts = data.get(_CONTEXTS_KEY)
+    if contexts is not None:
+        if contexts.dtype.kind not in "fiu" or contexts.ndim != 2 or contexts.shape[0] != len(trajs):
+            _fail(f"{where}: array 'contexts' {contexts.dtype} {contexts.shape}: expected (M, S) with M={len(trajs)}")
+        read_as += f", 'contexts' {contexts.shape} as their contexts"
+    try:
+        demos = Demonstrations(trajs, contexts, names=names, metadata={"read_as": f"{path}: read {read_as}"})
+    except ValueError as exc:
+        _fail(f"{where}: {exc}")
+    return demos, f"{path}: read {read_as}"
+
+
+def _first_nonfinite_sample(a: np.ndarray) -> tuple[int, int]:
+    i, j = np.argwhere(~np.isfinite(a))[0]
+    return int(i), int(j)
+
+
+def _bag_demonstrations(paths: list[Path], robot: Robot, topic: str | None, split_gap: float | None,
+                        trim_still: float | None) -> Demonstrations:
+    from .bags import read_demonstrations
+
+    trajs, names, durations, notes = [], [], [], []
+    for p in paths:
+        try:
+            segments = read_demonstrations(p, robot.joint_names, topic, split_gap, trim_still)
+        except ValueError as exc:
+            _fail(str(exc))
+        for k, seg in enumerate(segments):
+            trajs.append(uniform_in_time(seg.t, seg.q))
+            names.append(p.stem if len(segments) == 1 else f"{p.stem}_{k}")
+            durations.append(float(seg.t[-1]))
+        seg = segments[0]
+        note = f"{p}: {len(segments)} demonstration(s) from '{seg.topic}' ({seg.stamps} stamps)"
+        if seg.skipped:
+            note += f", {seg.skipped} message(s) without all of the robot's joints skipped"
+        notes.append(note)
+    if len(trajs) < 2:
+        _fail(f"demonstrations: expected at least 2 demonstrations, got {len(trajs)} from {[str(p) for p in paths]}; "
+              "give more bags, or --split-gap to split one bag at its pauses")
+    return Demonstrations(trajs, names=names, metadata={"durations_s": durations, "read_as": "; ".join(notes)})
+
+
+def load_demonstrations(
+    paths: Sequence[str | Path],
+    robot: Robot,
+    topic: str | None = None,
+    split_gap: float | None = None,
+    trim_still: float | None = DEFAULT_TRIM_STILL,
+) -> Demonstrations:
+    """Demonstrations from one ``.npz`` file, one CSV file per demonstration, or ROS bags.
+
+    - ``.npz`` written by :meth:`tgo.Demonstrations.save` (it has ``meta``), or a plain one
+      (:func:`plain_npz_demonstrations`; ``file.npz:ARRAY`` names its demonstration array);
+    - CSV files, at least two (see the module docstring);
+    - ROS 1 ``.bag`` / ROS 2 ``.db3``, ``.mcap`` or bag folders of ``sensor_msgs/JointState`` on
+      ``topic`` (:mod:`tgo.bags`: one demonstration per bag, or per segment split by a gap in time
+      longer than ``split_gap`` s; resting samples within ``trim_still`` of the ends dropped).
+
+    Checks the joint count against ``robot``, finite values, at least 2 demonstrations, no
+    duplicates, and contexts on all or none. What was read as what is in ``metadata["read_as"]``."""
+    from .bags import is_bag
+
     paths = [Path(p) for p in paths]
     if not paths:
         _fail("demonstrations: no file given")
-    npz = [p for p in paths if p.suffix.lower() == ".npz"]
-    if npz:
+    bags = [p for p in paths if is_bag(p)]
+    npz = [p for p in paths if npz_array_name(p)[0].suffix.lower() == ".npz"]
+    if bags:
+        if len(bags) != len(paths):
+            _fail(f"demonstrations: give ROS bags or other files, not both, got {[str(p) for p in paths]}")
+        for p in paths:
+            if not p.exists():
+                _fail(f"demonstrations: file not found: {p}")
+        demos = _bag_demonstrations(paths, robot, topic, split_gap, trim_still)
+    elif npz:
         if len(paths) != 1:
             _fail(f"demonstrations: give one .npz file or several CSV files, got {[str(p) for p in paths]}")
-        _existing(paths[0], "demonstrations")
+        path, array = npz_array_name(paths[0])
+        _existing(path, "demonstrations")
         try:
-            demos = Demonstrations.load(paths[0])
+            data = read_npz(path, "demonstrations")
         except ValueError as exc:
             _fail(str(exc))
+        if array is None and any(k in data for k in _NATIVE_KEYS):
+            try:
+                demos = Demonstrations.load(path)
+            except ValueError as exc:
+                _fail(str(exc))
+        else:
+            demos, _ = plain_npz_demonstrations(path, data, array, robot)
         if demos.dof != robot.dof:
             _fail(f"demonstrations: {paths[0]}: expected {robot.dof} joints for robot '{robot.name}', the file has {demos.dof}")
     else:
         other = [p for p in paths if p.suffix.lower() != ".csv"]
         if other:
-            _fail(f"demonstrations: unsupported file type '{other[0].suffix}' ({other[0]}), expected .npz or .csv")
+            _fail(f"demonstrations: unsupported file type '{other[0].suffix}' ({other[0]}), expected .npz, .csv or a ROS bag (.bag, .db3, .mcap)")
         if len(paths) < 2:
             _fail(f"demonstrations: expected at least 2 demonstrations (one CSV file each), got 1 ({paths[0]})")
         read = [_read_demo_csv(p, robot) for p in paths]

@@ -30,6 +30,22 @@ cases:
   csv_single_file: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/csv_ok_a.csv', "expected at least 2 demonstrations (one CSV file each), got 1"]
   csv_duplicate: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/csv_ok_a.csv {corpus}/csv_ok_b.csv {corpus}/csv_ok_a.csv', "duplicates 'csv_ok_a'"]
   csv_partial_joint_names: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/csv_partial_joint_names.csv {corpus}/csv_ok_a.csv', "name some of the robot's joints but not all (missing ['joint3'])"]
+  # ---------------------------------------------------------------- demonstrations (plain .npz arrays)
+  plain_nan: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/plain_nan.npz', "demonstration 'demos[2]': expected finite values, got inf at sample 7 (joint 'joint2')"]
+  plain_rank: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/plain_rank.npz', "array 'demos' has shape (1, 3, 20, 3): expected one (M, N, D) array"]
+  plain_one: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/plain_one.npz', "expected at least 2 demonstrations, got 1 ('demos' (1, 20, 3)"]
+  plain_ambiguous: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/plain_ambiguous.npz', "ambiguous: it holds 'left' (3, 20, 3), 'right' (3, 20, 3); keep one (M, N, D) array, or name the demonstration array as"]
+  plain_unknown_array: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/plain_ambiguous.npz:middle', "no array 'middle', the file has ['left', 'right']"]
+  plain_wrong_dof: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/plain_wrong_dof.npz', "expected 3 joints for robot 'planar3', 'demos[0]' has 2"]
+  plain_info_nan: ['info {corpus}/plain_nan.npz', "got inf at sample 7 (joint 1)"]
+  # ---------------------------------------------------------------- demonstrations (ROS bags)
+  bag_no_topic: ['plan --quiet --out {out} --robot planar3 --topic /joint_states --demos {corpus}/bag_no_topic.bag {corpus}/bag_one_message.bag', "bag_no_topic.bag: no topic '/joint_states'; the bag has ['/arm/joint_states']"]
+  bag_missing_joint: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/bag_missing_joint.bag {corpus}/bag_no_topic.bag', "topic '/joint_states': robot joint(s) ['joint3'] not in the messages (they name ['joint1', 'joint2'])"]
+  bag_one_message: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/bag_one_message.bag {corpus}/bag_missing_joint.bag', "bag_one_message.bag: topic '/joint_states' has 1 usable message, expected at least 2"]
+  bag_truncated: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/bag_truncated.bag {corpus}/bag_no_topic.bag', "bag_truncated.bag: cannot read it as a ROS bag"]
+  bag_truncated_mcap: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/bag_truncated.mcap {corpus}/bag_no_topic.bag', "bag_truncated.mcap: cannot read it as a ROS bag"]
+  bag_info_truncated: ['info {corpus}/bag_truncated.bag', "bag_truncated.bag: cannot read it as a ROS bag"]
+  bag_mixed_with_csv: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/bag_no_topic.bag {corpus}/csv_ok_a.csv', "give ROS bags or other files, not both"]
   # ---------------------------------------------------------------- robots
   robot_unknown_name: ['plan --quiet --out {out} --robot ur5 --demos {corpus}/demos_ok.npz', "'ur5' is neither a built-in robot"]
   urdf_not_xml: ['plan --quiet --out {out} --robot {corpus}/urdf_not_xml.urdf --demos {corpus}/demos_ok.npz', "not valid XML"]

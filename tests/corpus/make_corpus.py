@@ -32,6 +32,37 @@ def main() -> None:
     np.savez(HERE / "demos_bad_version.npz", **dict(arrays, meta=np.array([99, 3, 3, 0])))
     np.savez(HERE / "demos_pickle.npz", traj_000=np.array([{"a": 1}], dtype=object))
     (HERE / "demos_not_a_zip.npz").write_text("this is not a zip archive\n")
+    plain_and_bags(demos)
+
+
+def plain_and_bags(demos: list[np.ndarray]) -> None:
+    """Plain-array .npz files and ROS bags (written with rosbags' own writers)."""
+    import shutil
+    import tempfile
+
+    from tgo.bags import write_joint_states
+
+    q = np.stack(demos)  # (3, 20, 3)
+    bad = q.copy()
+    bad[2, 7, 1] = np.inf
+    np.savez(HERE / "plain_nan.npz", demos=bad)
+    np.savez(HERE / "plain_rank.npz", demos=q[None])
+    np.savez(HERE / "plain_one.npz", demos=q[:1])
+    np.savez(HERE / "plain_ambiguous.npz", left=q, right=q + 0.1)
+    np.savez(HERE / "plain_wrong_dof.npz", demos=q[..., :2])
+    names = ["joint1", "joint2", "joint3"]
+    ns = 1_700_000_000 * 10**9 + np.arange(20) * 50_000_000
+    for name, topic, joints, count in (("bag_no_topic", "/arm/joint_states", names, 20),
+                                       ("bag_missing_joint", "/joint_states", names[:2], 20),
+                                       ("bag_one_message", "/joint_states", names, 1)):
+        (HERE / f"{name}.bag").unlink(missing_ok=True)
+        write_joint_states(HERE / f"{name}.bag", ns[:count], joints, q[0, :count], topic=topic)
+    whole = (HERE / "bag_no_topic.bag").read_bytes()
+    (HERE / "bag_truncated.bag").write_bytes(whole[: len(whole) // 2])
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = write_joint_states(Path(tmp) / "ros2", ns, names, q[0], storage="mcap")
+        whole = (folder / "ros2.mcap").read_bytes()
+    (HERE / "bag_truncated.mcap").write_bytes(whole[: len(whole) // 2])
 
 
 if __name__ == "__main__":
