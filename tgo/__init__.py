@@ -38,6 +38,7 @@ from .planner import (
     collision_check,
     metric_weights,
 )
+from .ik import IKResult, inverse_kinematics
 from .kinematics import KinematicTree
 from .multistart import MultiStartResult, plan_multistart
 from .robot import BodySpheres, Robot
@@ -60,6 +61,7 @@ __all__ = [
     "DemonstrationCost",
     "Demonstrations",
     "GradientSource",
+    "IKResult",
     "KinematicTree",
     "ManipulabilityCost",
     "Method",
@@ -83,6 +85,7 @@ __all__ = [
     "block_banded_to_dense",
     "collision_check",
     "data_path",
+    "inverse_kinematics",
     "metric_weights",
     "plan_multistart",
     "solve_banded_spd",

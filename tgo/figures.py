@@ -10,7 +10,7 @@ Example::
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import matplotlib
 
@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, Ellipse  # noqa: E402
 
-__all__ = ["COLORS", "plot_planar_scene", "plot_deviation_profiles", "plot_fig3", "plot_convergence"]
+__all__ = ["COLORS", "plot_planar_scene", "plot_planar_panels", "plot_deviation_profiles", "plot_fig3", "plot_convergence"]
 
 COLORS = {"tgo": "tab:red", "chomp": "tab:blue", "initial": "m", "demos": "0.65", "mean": "k", "expert": "tab:green"}
 
@@ -57,8 +57,28 @@ def plot_planar_scene(
 ) -> Path:
     """Fig. 2-style plot: demonstrations, the mean with 1σ ellipses, obstacles, arm poses and
     each planner's end-effector path. ``arms[name]`` is (N, L, 2) skeleton points."""
-    demos_ee, mean, cov = _np(demos_ee), _np(mean), _np(cov)
     fig, ax = plt.subplots(figsize=(6.4, 5.6))
+    _draw_planar_scene(ax, demos_ee, mean, cov, centers, radii, paths, arms, title, every)
+    return _save(fig, path)
+
+
+def plot_planar_panels(path: str | Path, panels: Sequence[Mapping], columns: int = 3) -> Path:
+    """Several Fig. 2-style scenes side by side; each panel is the keyword arguments of
+    :func:`plot_planar_scene` without ``path``."""
+    rows = -(-len(panels) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(3.4 * columns, 3.2 * rows), squeeze=False)
+    for k, (ax, panel) in enumerate(zip(axes.flat, panels)):
+        _draw_planar_scene(ax, **panel)
+        ax.title.set_fontsize(8)
+        if k:  # one legend for all panels
+            ax.get_legend().remove()
+    for ax in axes.flat[len(panels):]:
+        ax.set_axis_off()
+    return _save(fig, path)
+
+
+def _draw_planar_scene(ax, demos_ee, mean, cov, centers, radii, paths, arms=None, title="", every=3) -> None:
+    demos_ee, mean, cov = _np(demos_ee), _np(mean), _np(cov)
     for d in demos_ee:
         ax.plot(d[:, 0], d[:, 1], color=COLORS["demos"], lw=0.8, zorder=1)
     for t in range(0, len(mean), every):
@@ -81,7 +101,6 @@ def plot_planar_scene(
     ax.set_title(title)
     ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
 
 
 def plot_deviation_profiles(path: str | Path, profiles: Mapping[str, np.ndarray], sigma: np.ndarray, title: str = "") -> Path:

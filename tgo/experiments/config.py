@@ -27,6 +27,7 @@ __all__ = [
     "TgoParams",
     "ChompParams",
     "PlanarConfig",
+    "HumanConfig",
     "register",
     "planner_config",
     "compose",
@@ -164,12 +165,26 @@ class PlanarConfig:
     figures: bool = True
 
 
+@dataclasses.dataclass
+class HumanConfig(PlanarConfig):
+    """The recorded-human-motion experiment (:mod:`tgo.experiments.human`): the planar settings, the
+    LASA shapes to run, how their drawn paths map into the workspace (m) and the IK rest posture
+    (rad). ``scene`` places one obstacle per shape (kind ``random``, one trial, seed + shape index)."""
+
+    shapes: Optional[list[str]] = None  # LASA shape names; None = all 30
+    samples: int = 100  # points taken from each 1000-sample recording
+    workspace_center: list[float] = dataclasses.field(default_factory=lambda: [0.7, 0.4])
+    workspace_size: float = 0.6  # the longer side of the shape's bounding box, m
+    q_rest: list[float] = dataclasses.field(default_factory=lambda: [-0.3, 1.2, 1.0])
+
+
 def register() -> None:
     """Register the schemas with Hydra's ConfigStore (idempotent)."""
     from hydra.core.config_store import ConfigStore
 
     cs = ConfigStore.instance()
     cs.store(name="planar_schema", node=PlanarConfig)
+    cs.store(name="human_schema", node=HumanConfig)
     cs.store(group="planner", name="tgo_schema", node=PlannerGroup)
     cs.store(group="scene", name="scene_schema", node=SceneConfig)
     cs.store(group="robot", name="robot_schema", node=RobotConfig)

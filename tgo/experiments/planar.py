@@ -33,9 +33,10 @@ from ..robot import Robot
 from ..scene import Scene
 from .config import planner_config
 
-__all__ = ["run", "make_scenes", "load_guide", "build_problems", "plan_metrics", "convergence_summary", "progress_line"]
+__all__ = ["run", "make_scenes", "load_guide", "fit_guide", "build_problems", "plan_metrics", "convergence_summary", "progress_line"]
 
 OTHER = {"tgo": "chomp", "chomp": "tgo"}
+MAX_DRAWS = 200  # random obstacle draws per placed scene before make_scenes gives up
 
 
 def _v(x):
@@ -47,7 +48,12 @@ def load_guide(cfg, robot: Robot, dtype, device):
     from .. import data_path
 
     path = cfg.demos or data_path("planar_demos.npz")
-    demos = Demonstrations.load(path)
+    return fit_guide(cfg, robot, Demonstrations.load(path), dtype, device)
+
+
+def fit_guide(cfg, robot: Robot, demos: Demonstrations, dtype, device):
+    """DTW alignment, smoothing (``cfg.align_smooth``), ``cfg.waypoints`` waypoints, and the
+    unconditioned distribution of ``demos``: (aligned demos, distribution, its condition())."""
     demos.check_dof(robot.dof, robot.name)
     demos = demos.align().smooth(cfg.align_smooth).resample(cfg.waypoints)
     dist = TrajectoryDistribution(robot, demos.as_tensor(dtype, device), cov_floor=cfg.cov_floor)
@@ -90,8 +96,13 @@ def make_scenes(scene_cfg, robot: Robot, guide, seed: int) -> tuple[Scene, list[
     gen = torch.Generator().manual_seed(seed)
     lo, hi = scene_cfg.phase_range
     ends = torch.stack([guide.mean_q[0, 0], guide.mean_q[0, -1]])
-    scenes, info = [], []
+    scenes, info, draws = [], [], 0
     while len(scenes) < scene_cfg.trials:
+        draws += 1
+        if draws > MAX_DRAWS * scene_cfg.trials:
+            raise ValueError(f"scene: no obstacle of radius {scene_cfg.radius} m in phases {list(scene_cfg.phase_range)} "
+                             f"clears the start and goal poses by {scene_cfg.endpoint_clearance} m "
+                             f"({draws - 1} draws, {len(scenes)} placed)")
         u = torch.rand(3, generator=gen, dtype=torch.float64)
         phase = lo + (hi - lo) * float(u[0])
         r, ang = scene_cfg.offset_max * float(u[1]) ** 0.5, 2 * np.pi * float(u[2])  # uniform in the disc
