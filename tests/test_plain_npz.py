@@ -81,3 +81,9 @@ def test_a_native_file_missing_its_meta_is_not_read_as_plain_arrays(tmp_path):
     np.savez(tmp_path / "broken.npz", **arrays)
     with pytest.raises(inputs.InputError, match="expected key 'meta'"):
         inputs.load_demonstrations([tmp_path / "broken.npz"], ROBOT)
+
+
+def test_info_lists_other_npz_files_as_arrays(capsys):
+    """An .npz of several arrays that are not all (T, D) or (M, N, D) numbers is listed, not checked."""
+    assert cli.main(["info", str(tgo.data_path("planar_avoidance.npz"))]) == cli.EXIT_OK
+    assert "kind: npz arrays" in capsys.readouterr().out

@@ -572,7 +572,9 @@ def _info_npz(path: Path, array: str | None = None) -> dict:
         if "collision_free" in data:
             out["collision_free"] = bool(data["collision_free"])
         return out
-    if not any(v.ndim in (2, 3) for k, v in data.items() if k != "contexts"):
+    candidates = [v for k, v in data.items() if k != "contexts"]
+    looks_like_demos = len(candidates) == 1 or all(v.ndim in (2, 3) and v.dtype.kind in "fiu" for v in candidates)
+    if not candidates or not looks_like_demos:  # other arrays: listed, not checked as demonstrations
         return {"file": str(path), "kind": "npz arrays", "arrays": {k: f"{v.dtype} {list(v.shape)}" for k, v in data.items()}}
     return _info_plain_npz(path, data, None)
 

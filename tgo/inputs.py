@@ -369,7 +369,7 @@ def plain_npz_demonstrations(path: Path, data: dict[str, np.ndarray], array: str
     if three:
         (key,) = three
         trajs, names = list(arrays[key]), [f"{key}[{i}]" for i in range(len(arrays[key]))]
-        read_as = f"'{key}' {arrays[key].shape} as {len(trajs)} demonstrations"
+        read_as = f"'{key}' {arrays[key].shape} as {len(trajs)} demonstration{'s' if len(trajs) != 1 else ''}"
     else:
         trajs, names = list(arrays.values()), list(arrays)
         read_as = f"{len(trajs)} arrays {list(arrays)} as one demonstration each"

@@ -38,6 +38,8 @@ cases:
   plain_unknown_array: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/plain_ambiguous.npz:middle', "no array 'middle', the file has ['left', 'right']"]
   plain_wrong_dof: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/plain_wrong_dof.npz', "expected 3 joints for robot 'planar3', 'demos[0]' has 2"]
   plain_info_nan: ['info {corpus}/plain_nan.npz', "got inf at sample 7 (joint 1)"]
+  plain_info_rank: ['info {corpus}/plain_rank.npz', "array 'demos' has shape (1, 3, 20, 3)"]
+  plain_info_one: ['info {corpus}/plain_one.npz', "expected at least 2 demonstrations, got 1"]
   # ---------------------------------------------------------------- demonstrations (ROS bags)
   bag_no_topic: ['plan --quiet --out {out} --robot planar3 --topic /joint_states --demos {corpus}/bag_no_topic.bag {corpus}/bag_one_message.bag', "bag_no_topic.bag: no topic '/joint_states'; the bag has ['/arm/joint_states']"]
   bag_missing_joint: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/bag_missing_joint.bag {corpus}/bag_no_topic.bag', "topic '/joint_states': robot joint(s) ['joint3'] not in the messages (they name ['joint1', 'joint2'])"]
