@@ -458,6 +458,8 @@ def load_demonstrations(
             if not p.exists():
                 _fail(f"demonstrations: file not found: {p}")
         demos = _bag_demonstrations(paths, robot, topic, split_gap, trim_still)
+    elif topic is not None or split_gap is not None:
+        _fail(f"demonstrations: --topic and --split-gap apply to ROS bags, got {[str(p) for p in paths]}")
     elif npz:
         if len(paths) != 1:
             _fail(f"demonstrations: give one .npz file or several CSV files, got {[str(p) for p in paths]}")

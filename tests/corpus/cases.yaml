@@ -47,6 +47,7 @@ cases:
   bag_truncated: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/bag_truncated.bag {corpus}/bag_no_topic.bag', "bag_truncated.bag: cannot read it as a ROS bag"]
   bag_truncated_mcap: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/bag_truncated.mcap {corpus}/bag_no_topic.bag', "bag_truncated.mcap: cannot read it as a ROS bag"]
   bag_info_truncated: ['info {corpus}/bag_truncated.bag', "bag_truncated.bag: cannot read it as a ROS bag"]
+  bag_flag_without_bag: ['plan --quiet --out {out} --robot planar3 --split-gap 1 --demos {corpus}/demos_ok.npz', "--topic and --split-gap apply to ROS bags"]
   bag_mixed_with_csv: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/bag_no_topic.bag {corpus}/csv_ok_a.csv', "give ROS bags or other files, not both"]
   # ---------------------------------------------------------------- robots
   robot_unknown_name: ['plan --quiet --out {out} --robot ur5 --demos {corpus}/demos_ok.npz', "'ur5' is neither a built-in robot"]
