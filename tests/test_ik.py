@@ -73,3 +73,12 @@ def test_bad_arguments_raise():
         inverse_kinematics(ROBOT, torch.zeros(4, 3, dtype=torch.float64), REST)
     with pytest.raises(ValueError, match="expected damping > 0"):
         inverse_kinematics(ROBOT, torch.zeros(4, 2, dtype=torch.float64), REST, damping=0.0)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_follows_the_inputs_and_matches_the_cpu():
+    x = targets(2, 10)
+    cpu = inverse_kinematics(ROBOT, x, REST)
+    gpu = inverse_kinematics(ROBOT, x.cuda(), REST)
+    assert gpu.q.device.type == "cuda" and bool(gpu.converged.all())
+    torch.testing.assert_close(gpu.q.cpu(), cpu.q, rtol=0, atol=1e-6)
