@@ -173,15 +173,19 @@ def random_trajectory(robot, B, N, seed=0):
 def robots(tmp_path_factory):
     path = tmp_path_factory.mktemp("urdf") / "mixed.urdf"
     path.write_text(MIXED_URDF)
+    mimic = path.with_name("mimic.urdf")  # the revolute j3 follows j1: 4 DOFs
+    mimic.write_text(MIXED_URDF.replace('<joint name="j3" type="revolute">', '<joint name="j3" type="revolute">'
+                                        '<mimic joint="j1" multiplier="-0.7" offset="0.1"/>'))
     spheres = [{"link": l, "offset": [0.05, 0.0, 0.0], "radius": 0.02} for l in ("l1", "l2", "l3", "l4", "tool")]
     return {
         "planar3": tgo.Robot.builtin("planar3"),
         "panda": tgo.Robot.builtin("panda"),
         "mixed": tgo.Robot.from_urdf(path, "tool", spheres),
+        "mimic": tgo.Robot.from_urdf(mimic, "tool", spheres),
     }
 
 
-@pytest.mark.parametrize("name", ["planar3", "panda", "mixed"])
+@pytest.mark.parametrize("name", ["planar3", "panda", "mixed", "mimic"])
 @pytest.mark.parametrize("subsamples", [1, 3])
 def test_exact_obstacle_gradient_equals_autograd(robots, name, subsamples):
     """The exact gradient of the discretized obstacle cost equals autograd to round-off, also
@@ -210,7 +214,7 @@ def test_exact_obstacle_gradient_converges_to_the_functional_gradient(robot):
     assert diffs[0] > diffs[1] > diffs[2], diffs
 
 
-@pytest.mark.parametrize("name", ["planar3", "panda", "mixed"])
+@pytest.mark.parametrize("name", ["planar3", "panda", "mixed", "mimic"])
 def test_manipulability_analytic_gradient_equals_autograd(robots, name):
     """d√det(JJᵀ)/dq from the closed form (no autograd) against autograd of a second FK pass,
     on revolute and prismatic joints; and the projected cost gradients agree."""

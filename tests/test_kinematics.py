@@ -338,14 +338,12 @@ def test_link_origin_is_applied_like_pytorch_kinematics():
 def test_errors():
     with pytest.raises(ValueError, match="could not parse URDF"):
         KinematicTree.from_urdf("<robot name='r'><link name='a'>")
-    mimic = BRANCHED_URDF.replace(
-        '<joint name="jB4" type="revolute">', '<joint name="jB4" type="revolute"><mimic joint="jB3" multiplier="1"/>'
-    )
-    with pytest.raises(ValueError, match="joint 'jB4' has a <mimic> tag"):
-        KinematicTree.from_urdf(mimic)
-    # the raw Panda (its second finger mimics the first); tgo fixes the fingers first
-    with pytest.raises(ValueError, match="mimic"):
-        KinematicTree.from_urdf(tgo.robot.panda_urdf_path().read_text())
+    loop = BRANCHED_URDF.replace('<joint name="jB4" type="revolute">', '<joint name="jB4" type="revolute"><mimic joint="jB3"/>')
+    loop = loop.replace('<joint name="jB3" type="revolute">', '<joint name="jB3" type="revolute"><mimic joint="jB4"/>')
+    with pytest.raises(ValueError, match="form a cycle"):
+        KinematicTree.from_urdf(loop)
+    with pytest.raises(ValueError, match="mimics an unknown joint 'nope'"):
+        KinematicTree.from_urdf(_with_mimic("jB4", "nope", 1.0, 0.0))
     with pytest.raises(ValueError, match="unsupported joint type 'floating'"):
         KinematicTree.from_urdf(BRANCHED_URDF.replace('name="jA3" type="continuous"', 'name="jA3" type="floating"'))
     with pytest.raises(ValueError, match="axis must not be zero"):
@@ -355,6 +353,38 @@ def test_errors():
     for bad in bad_inputs:
         with pytest.raises(ValueError, match=r"expected floating-point joint values \(Bf, 8\)"):
             tree.forward(bad)
+
+
+def _with_mimic(joint: str, leader: str, multiplier: float, offset: float, urdf: str = BRANCHED_URDF) -> str:
+    tag = f'<joint name="{joint}" type="'
+    i = urdf.index(tag)
+    j = urdf.index(">", i) + 1
+    return urdf[:j] + f'<mimic joint="{leader}" multiplier="{multiplier}" offset="{offset}"/>' + urdf[j:]
+
+
+def test_mimic_joints_follow_their_leader():
+    # jB4 follows jB3 (a sibling), the prismatic jA2 follows jB1 (another branch), jB2 follows jA2
+    urdf = _with_mimic("jB4", "jB3", -1.5, 0.2)
+    urdf = _with_mimic("jA2", "jB1", 0.5, 0.05, urdf)
+    urdf = _with_mimic("jB2", "jA2", 2.0, -0.1, urdf)  # a mimic of a mimic: 2·(0.5·jB1 + 0.05) − 0.1
+    tree = KinematicTree.from_urdf(urdf)
+    assert tree.joint_names == ["j0", "jA1", "jA3", "jB1", "jB3"] and tree.dof == 5 and tree.num_motions == 8
+    q = 0.6 * torch.randn(4, tree.dof, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    T = tree.forward(q)
+    for b in range(q.shape[0]):
+        v = dict(zip(tree.joint_names, q[b].tolist()))
+        v["jB4"] = -1.5 * v["jB3"] + 0.2
+        v["jA2"] = 0.5 * v["jB1"] + 0.05
+        v["jB2"] = 2.0 * v["jA2"] - 0.1
+        for name, pose in numpy_fk(urdf, v).items():
+            np.testing.assert_allclose(T[tree.frame_to_idx[name], b].numpy(), pose, atol=1e-12, rtol=0)
+    # the multipliers map motions to joints
+    M = tree.motion_map
+    assert M.shape == (8, 5)
+    assert float(M[tree.num_motions - 1].abs().sum()) > 0 and torch.equal(M[:5], torch.eye(5, dtype=torch.float64))
+    # the raw Panda: its second finger mimics the first, so 8 DOFs
+    panda = KinematicTree.from_urdf(tgo.robot.panda_urdf_path().read_text())
+    assert panda.dof == 8 and "panda_finger_joint2" not in panda.joint_names
 
 
 def test_zero_dof_tree():

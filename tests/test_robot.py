@@ -95,6 +95,49 @@ def test_matches_pytorch_kinematics_serial_jacobian(robot):
     assert (J - J_pk).abs().max() <= 1e-6
 
 
+MIMIC_URDF = """<robot name="mimic">
+  <link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="l4"/><link name="tool"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/><origin xyz="0.2 0 0" rpy="0.3 0 0"/>
+    <axis xyz="1 0 0"/><limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
+  <joint name="j3" type="revolute"><mimic joint="j1" multiplier="-0.7" offset="0.1"/><parent link="l2"/>
+    <child link="l3"/><origin xyz="0 0.3 0" rpy="0 0.4 0"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j4" type="prismatic"><mimic joint="j2" multiplier="1.3"/><parent link="l3"/><child link="l4"/>
+    <origin xyz="0 0 0.25" rpy="0 0 0.2"/><axis xyz="0 0.6 0.8"/><limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
+  <joint name="j5" type="revolute"><parent link="l4"/><child link="tool"/><origin xyz="0.1 0 0.2" rpy="0.1 0.2 0.3"/>
+    <axis xyz="1 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+</robot>"""
+
+
+def test_mimic_joints_are_one_dof_with_exact_jacobians(tmp_path):
+    """A mimic joint moves with its leader: the leader is one DOF, its Jacobian column sums the
+    motions (finite differences of the positions), and the vector-Jacobian products agree."""
+    path = tmp_path / "mimic.urdf"
+    path.write_text(MIMIC_URDF)
+    spheres = [{"link": l, "offset": [0.05, 0.02, 0.0], "radius": 0.02} for l in ("l2", "l3", "l4", "tool")]
+    robot = tgo.Robot.from_urdf(path, "tool", spheres)
+    assert robot.joint_names == ["j1", "j2", "j5"] and robot.dof == 3
+    q = random_q(robot, (2, 4), generator(7))
+    st = robot.kinematics(q)
+    J = st.jacobians()
+    assert J.shape == (2, 4, 5, 3, 3)
+    J_fd = fd_jacobian(lambda v: robot.kinematics(v).positions, q)
+    assert (J - J_fd).abs().max() <= 1e-6 and J.abs().max() > 0.1
+    # the mimic joints at their followed values give the same points (fixed joints folded in)
+    fixed = tgo.robot.fix_joints(MIMIC_URDF, {"j1": 0.4, "j2": 0.1, "j3": -0.7 * 0.4 + 0.1, "j4": 1.3 * 0.1})
+    ref = tgo.Robot(fixed, "tool", tgo.BodySpheres(("tool",), np.zeros((1, 3)), np.zeros(1)), name="fixed")
+    frames = robot.link_frames(torch.tensor([0.4, 0.1, -0.3], dtype=torch.float64))
+    frames_ref = ref.link_frames(torch.tensor([-0.3], dtype=torch.float64))
+    assert max(float((frames[l] - frames_ref[l]).abs().max()) for l in frames) <= 1e-12
+    g = torch.randn(2, 4, 5, 3, generator=generator(8), dtype=torch.float64)
+    assert torch.allclose(st.vjp(g), torch.einsum("bnkpd,bnkp->bnd", J, g), atol=1e-12, rtol=0)
+    rows = st.point_vjp(g[..., 1:, :], first=1)
+    assert torch.allclose(rows, torch.einsum("bnkpd,bnkp->bnkd", J[..., 1:, :, :], g[..., 1:, :]), atol=1e-12, rtol=0)
+    assert torch.allclose(st.jacobian_world(0), J[..., 0, :, :], atol=1e-12, rtol=0)
+
+
 def test_from_urdf_with_yaml_body_points(robot, tmp_path):
     urdf = PLANAR3_URDF
     spec = tmp_path / "spheres.yaml"

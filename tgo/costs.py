@@ -514,22 +514,22 @@ def manipulability(state, grad: bool = True) -> tuple[Tensor, Tensor | None, Ten
     ∂J_j/∂q_i = z_i × J_j if joint i is j or an ancestor of j (and revolute), z_j × J_i if j is a
     strict ancestor of i (and revolute), else 0."""
     r = state.robot._consts(state.points_world)
-    J3 = state.jacobian_world(0)  # (..., 3, D)
-    J = J3[..., r["task_axes"], :]  # (..., P, D)
+    J3 = state.jacobian_world(0, per_motion=True)  # (..., 3, M): M = D without mimic joints
+    J = state.to_joints(J3[..., r["task_axes"], :])  # (..., P, D)
     det = torch.linalg.det(J @ J.transpose(-1, -2))
     man = torch.sqrt(det.clamp_min(0) + MANIP_EPS)
     if not grad:
         return man, None, J
     G3 = torch.zeros_like(J3)
-    G3[..., r["task_axes"], :] = adjugate(J @ J.transpose(-1, -2)) @ J  # (..., 3, D)
-    z = state.joint_axes.permute(1, 0, 2).reshape(*J3.shape[:-2], -1, 3)  # (..., D, 3)
+    G3[..., r["task_axes"], :] = state.from_joints(adjugate(J @ J.transpose(-1, -2)) @ J)  # (..., 3, M)
+    z = state.joint_axes.permute(1, 0, 2).reshape(*J3.shape[:-2], -1, 3)  # (..., M, 3)
     Jc, Gc = J3.transpose(-1, -2), G3.transpose(-1, -2)  # columns as vectors, (..., D, 3)
     rev = r["is_revolute"].to(J.dtype)  # (D,)
     anc = r["joint_ancestor"].to(J.dtype)  # (D, D): i is j or an ancestor of j
     strict = anc * (1 - torch.eye(anc.shape[0], dtype=J.dtype, device=J.device))
     s1 = torch.einsum("ij,...jc->...ic", anc, torch.linalg.cross(Jc, Gc, dim=-1))
     s2 = torch.einsum("ji,...jc->...ic", strict, rev[:, None] * torch.linalg.cross(Gc, z, dim=-1))
-    dman = (rev * (z * s1).sum(-1) + (Jc * s2).sum(-1)) / man[..., None]
+    dman = state.to_joints(rev * (z * s1).sum(-1) + (Jc * s2).sum(-1)) / man[..., None]
     return man, dman, J
 
 

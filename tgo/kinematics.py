@@ -91,7 +91,8 @@ def _origin_matrix(elem, what: str) -> np.ndarray:
 class JointSpec:
     """One URDF joint in float64: ``kind`` in revolute/prismatic/fixed (continuous -> revolute),
     ``origin`` (4, 4) of the child link in the parent link's frame, unit ``axis`` (3,) in the
-    child link's frame, ``mimic`` whether it has a ``<mimic>`` tag."""
+    child link's frame, ``mimic`` ``(leader joint, multiplier, offset)`` of its ``<mimic>`` tag or
+    None."""
 
     name: str
     kind: str
@@ -99,7 +100,7 @@ class JointSpec:
     child: str
     origin: np.ndarray
     axis: np.ndarray
-    mimic: bool
+    mimic: tuple[str, float, float] | None
 
 
 def parse_urdf_joints(urdf: str) -> tuple[dict[str, JointSpec], dict[str, np.ndarray]]:
@@ -133,7 +134,7 @@ def parse_urdf_joints(urdf: str) -> tuple[dict[str, JointSpec], dict[str, np.nda
             child=child.get("link"),
             origin=_origin_matrix(j, what),
             axis=axis / norm if norm > 0 else axis,
-            mimic=j.find("mimic") is not None,
+            mimic=_mimic_tag(j.find("mimic"), what),
         )
         if spec.child in joints:
             other = joints[spec.child].name
@@ -143,6 +144,45 @@ def parse_urdf_joints(urdf: str) -> tuple[dict[str, JointSpec], dict[str, np.nda
         l.get("name"): _origin_matrix(l, f"link '{l.get('name')}'") for l in root.findall("link") if l.find("origin") is not None
     }
     return joints, link_origins
+
+
+def _mimic_tag(elem, what: str) -> tuple[str, float, float] | None:
+    if elem is None:
+        return None
+    try:
+        mult, off = float(elem.get("multiplier", 1.0)), float(elem.get("offset", 0.0))
+    except ValueError:
+        raise ValueError(f"kinematics: {what}: <mimic> multiplier/offset are not numbers") from None
+    if elem.get("joint") is None or not (math.isfinite(mult) and math.isfinite(off)):
+        raise ValueError(f"kinematics: {what}: expected <mimic joint=... multiplier=... offset=...> with finite numbers")
+    return elem.get("joint"), mult, off
+
+
+def _mimic_leader(name: str, joints: dict, mimics: dict) -> tuple[str | None, float, float]:
+    """The independent joint that mimic joint ``name`` follows (through chains of mimics) and the
+    composed multiplier and offset; leader None when the chain ends at a fixed joint."""
+    mult, off, seen = 1.0, 0.0, {name}
+    while name in mimics:
+        leader, m, o = mimics[name]
+        if leader not in joints:
+            raise ValueError(f"kinematics: joint '{name}' mimics an unknown joint '{leader}'")
+        if leader in seen:
+            raise ValueError(f"kinematics: joint '{name}': the <mimic> tags form a cycle")
+        seen.add(leader)
+        mult, off = mult * m, off + mult * o
+        name = leader
+    return (None if joints[name].kind == "fixed" else name), mult, off
+
+
+def _motion_matrix(spec: "JointSpec", value: float) -> np.ndarray:
+    """(4, 4) motion of a joint at ``value`` (rad or m) about (along) its axis."""
+    T = np.eye(4)
+    if spec.kind == "prismatic":
+        T[:3, 3] = spec.axis * value
+    elif spec.kind == "revolute":
+        K = _skew(spec.axis)
+        T[:3, :3] = np.eye(3) + math.sin(value) * K + (1 - math.cos(value)) * K @ K
+    return T
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
@@ -163,6 +203,9 @@ class KinematicTree:
         (for the root: its pose in the world).
     axes : (D, 3) unit joint axes in the moved frame's coordinates.
     is_revolute : (D,) True for revolute joints, False for prismatic ones.
+    mimic : frames moved by a ``<mimic>`` joint (their ``frame_joint`` is -1): tuples
+        ``(frame, leader joint index, multiplier, offset, axis (3,), revolute)``; the frame moves
+        by multiplier·q[leader] + offset about (along) its own axis, so the leader stays one DOF.
     compile : wrap the inner function in ``torch.compile(dynamic=True)`` (lazily, at first use).
 
     Use :meth:`from_urdf` to get the frame and joint orders of pytorch-kinematics. Besides
@@ -170,6 +213,12 @@ class KinematicTree:
     and :meth:`forward_columns` (the internal (F, 4, Bf, 3) layout). The structure pytorch-kinematics
     keeps in private attributes is public here: ``dof_frame_idx`` (D,), ``ancestor_mask`` (D, F),
     ``is_revolute`` (D,), ``axes`` (D, 3) float64, ``parents`` (F,), ``frame_to_idx``.
+
+    Every frame a joint moves is a *motion* m: the D joints' own frames first (m = j), then the
+    mimic frames. ``motion_frame_idx`` (M,), ``motion_joint`` (M,), ``motion_scale`` (M,),
+    ``motion_axes`` (M, 3), ``motion_revolute`` (M,) and ``motion_ancestor_mask`` (M, F) describe
+    them; ``motion_map`` (M, D) holds the multipliers (the identity without mimic joints), so a
+    Jacobian over the motions times ``motion_map`` is the Jacobian over the joints.
     """
 
     def __init__(
@@ -182,6 +231,7 @@ class KinematicTree:
         axes,
         is_revolute: Sequence[bool],
         compile: bool = False,
+        mimic: Sequence[tuple] = (),
     ):
         self.frame_names: list[str] = list(frame_names)
         self.joint_names: list[str] = list(joint_names)
@@ -203,6 +253,32 @@ class KinematicTree:
             raise ValueError(f"kinematics: expected each of the {D} joints to move exactly one non-root frame, got {frame_joint}")
         if len(set(self.frame_names)) != F:
             raise ValueError("kinematics: frame names must be unique")
+        # motions: the joints' own frames, then the mimic frames
+        m_frame = [frame_joint.index(j) for j in range(D)]
+        m_joint, m_scale, m_offset = list(range(D)), [1.0] * D, [0.0] * D
+        m_axes, m_rev = [a for a in axes], list(is_revolute)
+        for f, j, mult, off, ax, rev in mimic:
+            f, j = int(f), int(j)
+            if not 0 < f < F or frame_joint[f] >= 0 or f in m_frame or not 0 <= j < D:
+                raise ValueError(f"kinematics: mimic frame {f} of joint {j}: expected a frame no other joint moves and a joint index < {D}")
+            ax = np.asarray(ax, dtype=np.float64).reshape(3)
+            m_frame.append(f), m_joint.append(j), m_scale.append(float(mult)), m_offset.append(float(off))
+            m_axes.append(ax), m_rev.append(bool(rev))
+        M = len(m_frame)
+        fmotion = [-1] * F
+        for m, f in enumerate(m_frame):
+            fmotion[f] = m
+        self.num_motions = M
+        self.motion_frame_idx = torch.tensor(m_frame, dtype=torch.long)  # (M,)
+        self.motion_joint = torch.tensor(m_joint, dtype=torch.long)  # (M,)
+        self.motion_scale = torch.tensor(m_scale, dtype=torch.float64)  # (M,)
+        self.motion_offset = torch.tensor(m_offset, dtype=torch.float64)  # (M,)
+        self.motion_axes = torch.as_tensor(np.stack(m_axes) if M else np.zeros((0, 3)))  # (M, 3)
+        self.motion_revolute = torch.tensor(m_rev, dtype=torch.bool)  # (M,)
+        motion_map = torch.zeros(M, D, dtype=torch.float64)
+        motion_map[torch.arange(M), self.motion_joint] = self.motion_scale
+        self.motion_map = motion_map  # (M, D)
+        self.has_mimic = M > D
         self.frame_to_idx: dict[str, int] = {n: i for i, n in enumerate(self.frame_names)}
         self.num_frames, self.dof = F, D
         self.parents = torch.tensor(parents, dtype=torch.long)  # (F,)
@@ -215,18 +291,22 @@ class KinematicTree:
             if j >= 0:
                 dof_frame[j] = f
         self.dof_frame_idx = torch.tensor(dof_frame, dtype=torch.long)  # (D,) frame moved by joint j
-        ancestors = np.zeros((D, F), dtype=bool)  # [j, f]: joint j moves frame f
+        ancestors = np.zeros((M, F), dtype=bool)  # [m, f]: motion m moves frame f
         for f in range(F):
             g = f
             while g >= 0:
-                if frame_joint[g] >= 0:
-                    ancestors[frame_joint[g], f] = True
+                if fmotion[g] >= 0:
+                    ancestors[fmotion[g], f] = True
                 g = parents[g]
-        self.ancestor_mask = torch.as_tensor(ancestors)  # (D, F) bool
+        self.motion_ancestor_mask = torch.as_tensor(ancestors)  # (M, F) bool
+        joint_moves = np.zeros((D, F), dtype=bool)  # [j, f]: joint j moves frame f (itself or through a mimic)
+        for m in range(M):
+            joint_moves[m_joint[m]] |= ancestors[m]
+        self.ancestor_mask = torch.as_tensor(joint_moves)  # (D, F) bool
         self.compile = bool(compile)
         self._compiled = None
         self._cache: dict = {}
-        self._plan(parents, frame_joint, origins, axes, is_revolute)
+        self._plan(parents, fmotion, origins, m_axes, m_rev, m_joint, m_scale, m_offset)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -235,8 +315,9 @@ class KinematicTree:
 
         The pytorch-kinematics chain is built only for its orders (``get_joint_parameter_names``,
         ``idx_to_frame``, ``_direct_parent_idx``); every number comes from a float64 parse of the
-        text (:func:`parse_urdf_joints`). Movable joints with a ``<mimic>`` tag are rejected:
-        pytorch-kinematics would treat them as independent joints."""
+        text (:func:`parse_urdf_joints`). A movable joint with a ``<mimic>`` tag is not a DOF: its
+        frame follows the leader joint (multiplier·q + offset); pytorch-kinematics would treat it
+        as an independent joint, so it is taken out of the joint order."""
         joints, link_origins = parse_urdf_joints(urdf)
         import pytorch_kinematics as pk
 
@@ -247,8 +328,10 @@ class KinematicTree:
         F = int(chain._num_frames)
         names = [chain.idx_to_frame[i] for i in range(F)]
         parents = [int(p) for p in chain._direct_parent_idx.tolist()]
-        joint_names = list(chain.get_joint_parameter_names())
-        frame_joint, origins = [-1] * F, np.zeros((F, 4, 4))
+        mimics = {s.name: s.mimic for s in joints.values() if s.mimic is not None and s.kind != "fixed"}
+        joint_names = [n for n in chain.get_joint_parameter_names() if n not in mimics]
+        frame_joint, origins, mimic = [-1] * F, np.zeros((F, 4, 4)), []
+        by_name = {s.name: s for s in joints.values()}
         for f, name in enumerate(names):
             link = link_origins.get(name, np.eye(4))
             if parents[f] < 0:
@@ -258,19 +341,20 @@ class KinematicTree:
             if spec is None or spec.parent != names[parents[f]]:
                 raise ValueError(f"kinematics: frame '{name}': no joint from '{names[parents[f]]}' to it in the URDF")
             if spec.kind != "fixed":
-                if spec.mimic:
-                    raise ValueError(
-                        f"kinematics: joint '{spec.name}' has a <mimic> tag; mimic joints are not supported "
-                        "(fix it, e.g. with tgo.robot.fix_joints, or remove the tag)"
-                    )
-                frame_joint[f] = joint_names.index(spec.name)
+                if spec.name in mimics:
+                    leader, mult, off = _mimic_leader(spec.name, by_name, mimics)
+                    if leader is None:  # the leader is fixed: the follower is fixed at its offset
+                        origins[f] = link @ spec.origin @ _motion_matrix(spec, off)
+                        continue
+                    mimic.append((f, joint_names.index(leader), mult, off, spec.axis, spec.kind == "revolute"))
+                else:
+                    frame_joint[f] = joint_names.index(spec.name)
             origins[f] = link @ spec.origin
-        by_name = {s.name: s for s in joints.values()}
         axes = np.stack([by_name[n].axis for n in joint_names]) if joint_names else np.zeros((0, 3))
         is_revolute = [by_name[n].kind == "revolute" for n in joint_names]
-        return cls(names, parents, joint_names, frame_joint, origins, axes, is_revolute, compile=compile)
+        return cls(names, parents, joint_names, frame_joint, origins, axes, is_revolute, compile=compile, mimic=mimic)
 
-    def _plan(self, parents, frame_joint, origins, axes, is_revolute) -> None:
+    def _plan(self, parents, frame_joint, origins, axes, is_revolute, node_joint, scale, offset) -> None:
         """Precompute the evaluation order and the float64 constants (see the module docstring).
 
         Internally a pose [R | t] is stored as its 4 columns of 3: ``W[k, b, i]`` = (R|t)[i, k] of
@@ -337,7 +421,11 @@ class KinematicTree:
             if group:
                 self._fixed_groups.append((int(a), [int(f) for f in group]))  # plain ints: constants under torch.compile
         self._const_frames = [0] + [f for f in range(1, F) if frame_joint[f] < 0 and anchor[f] == 0]
-        self._node_joint = [frame_joint[f] for f in movable]
+        self._node_joint = [node_joint[frame_joint[f]] for f in movable]
+        node_scale = [scale[frame_joint[f]] for f in movable]
+        node_offset = [offset[frame_joint[f]] for f in movable]
+        # mimic frames: angle = multiplier·q[leader] + offset (None: every frame is its joint's own)
+        self._node_affine = None if all(a == 1.0 and b == 0.0 for a, b in zip(node_scale, node_offset)) else (node_scale, node_offset)
         self._const64 = dict(
             const=torch.as_tensor(np.stack([acc[f][:3].T for f in self._const_frames])),  # (Nc, 4, 3)
             **{f"H{lv}": torch.as_tensor(h) for lv, h in enumerate(H_levels)},  # (n, nb, 4, 4)
@@ -360,6 +448,8 @@ class KinematicTree:
             kw = dict(device=like.device)
             c = {k: v.to(dtype=like.dtype, **kw) for k, v in self._const64.items()}
             c["node_joint"] = torch.tensor(self._node_joint, dtype=torch.long, **kw)
+            if self._node_affine is not None:
+                c["node_scale"], c["node_offset"] = (torch.tensor(v, dtype=like.dtype, **kw)[:, None] for v in self._node_affine)
             c["parents"] = [torch.tensor(lv[3], dtype=torch.long, **kw) for lv in self._levels]
             self._cache[key] = c
         return self._cache[key]
@@ -409,7 +499,10 @@ class KinematicTree:
             frames[f] = Wc[:, None].expand(4, Bf, 3)
         if self._levels:
             # joint values repeated for the 3 rows of a column, (Dn, 1, Bf·3)
-            q3 = q.t().index_select(0, c["node_joint"])[:, None, :, None].expand(-1, 1, Bf, 3).reshape(-1, 1, Bf * 3)
+            qn = q.t().index_select(0, c["node_joint"])  # (Dn, Bf)
+            if "node_scale" in c:
+                qn = torch.addcmul(c["node_offset"], c["node_scale"], qn)
+            q3 = qn[:, None, :, None].expand(-1, 1, Bf, 3).reshape(-1, 1, Bf * 3)
             coef = {1: torch.sin(q3), 2: 1 - torch.cos(q3), 3: q3}
             prev = None
             for lv, ((a, b, mode, _, blocks, members), par) in enumerate(zip(self._levels, c["parents"])):

@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import sys
 import xml.etree.ElementTree as ET
 from importlib import resources
@@ -49,6 +50,9 @@ __all__ = [
     "CollisionShape",
     "collision_shapes",
     "fix_joints",
+    "planning_urdf",
+    "joint_limits",
+    "set_joint_limits",
     "find_example_robot_data",
     "panda_urdf_path",
     "PANDA_HOME",
@@ -58,6 +62,9 @@ __all__ = [
 _urdf_core.on_error = lambda message: None
 
 BUILTIN_ROBOTS = ("planar3", "panda")
+# Cells of the voxel grid over one collision mesh's bounding box, at most (the pitch grows for a
+# larger mesh): bounds the memory and time of ``body_points="auto"`` whatever the mesh.
+MESH_MAX_VOXELS = 8192
 
 # The Franka Panda of example-robot-data (BSD-3): only the 7 arm joints are degrees of freedom;
 # the two finger joints (prismatic, the second a mimic of the first) are fixed at
@@ -164,7 +171,7 @@ class BodySpheres:
         box_cells: int = 2,
         mesh_pitch: float = 0.02,
         base_dir: str | Path | None = None,
-        package_dirs: Mapping[str, str | Path] | None = None,
+        package_dirs: Mapping[str, str | Path] | Sequence[str | Path] | None = None,
         prune: bool = True,
     ) -> "BodySpheres":
         """Spheres covering every ``<collision>`` shape of a URDF (text), in link frames.
@@ -178,8 +185,9 @@ class BodySpheres:
         * ``mesh``: loaded with trimesh and covered by cubic voxels of side ``mesh_pitch``: a voxel
           is kept if its centre is inside the mesh or within the half-diagonal of the surface, and
           gets a sphere of the half-diagonal's radius (every point of the solid lies in such a
-          voxel). Mesh files are found relative to ``base_dir`` or through ``package_dirs``
-          (``package://name/...`` -> ``package_dirs[name]/...``).
+          voxel; the grid has at most ``MESH_MAX_VOXELS`` cells, a coarser pitch for a larger
+          mesh). Mesh files are found relative to ``base_dir``; ``package://name/...`` through
+          :func:`package_roots` (``package_dirs``: ``{name: folder}`` or a list of folders).
 
         ``links`` restricts the result to those links. With ``prune``, spheres that lie inside
         another sphere of the same link are dropped. Links that cannot move are not dropped here
@@ -201,22 +209,27 @@ class BodySpheres:
         return body.pruned() if prune else body
 
     def pruned(self, tol: float = 1e-9) -> "BodySpheres":
-        """Drop spheres contained in another sphere of the same link (the first of equal ones stays)."""
+        """Drop spheres contained in another sphere of the same link (the first of equal ones stays).
+        Pairs are compared a block of rows at a time (about 4M pairs), so memory stays bounded."""
         keep = np.ones(len(self.links), dtype=bool)
         links = np.asarray(self.links)
         for link in dict.fromkeys(self.links):
             idx = np.flatnonzero(links == link)
             c, r = self.offsets[idx], self.radii[idx]
-            dist = np.linalg.norm(c[:, None] - c[None], axis=-1)
-            inside = dist + r[:, None] <= r[None, :] + tol  # [i, j]: sphere i inside sphere j
-            np.fill_diagonal(inside, False)
-            for a in range(len(idx)):
-                for b in np.flatnonzero(inside[a]):
-                    # i inside j: drop i, unless they are equal and i comes first
-                    equal = inside[b, a]
-                    if keep[idx[b]] and not (equal and a < b):
-                        keep[idx[a]] = False
-                        break
+            rows = max(1, (1 << 22) // len(idx))
+            for start in range(0, len(idx), rows):
+                ca, ra = c[start : start + rows], r[start : start + rows]
+                dist = np.sqrt(np.maximum(((ca[:, None] - c[None]) ** 2).sum(-1), 0.0))  # (rows, n)
+                inside = dist + ra[:, None] <= r[None, :] + tol  # [i, j]: sphere start+i inside sphere j
+                inside[np.arange(len(ca)), start + np.arange(len(ca))] = False
+                rows_inside = [np.flatnonzero(row) for row in inside]
+                for a, hits in enumerate(rows_inside, start):
+                    for b in hits:
+                        # i inside j: drop i, unless they are equal (j inside i too) and i comes first
+                        equal = np.linalg.norm(c[a] - c[b]) + r[b] <= r[a] + tol
+                        if keep[idx[b]] and not (equal and a < b):
+                            keep[idx[a]] = False
+                            break
         return self.subset(keep)
 
     def subset(self, mask) -> "BodySpheres":
@@ -293,11 +306,98 @@ def _origin(elem) -> np.ndarray:
     return T
 
 
-def _parse_urdf(urdf: str):
+def _parse_urdf(urdf: str | bytes):
+    """The root element of a URDF given as text or bytes (any XML encoding declaration)."""
+    if isinstance(urdf, str) and urdf.lstrip().startswith("<?xml"):
+        urdf = urdf.encode("utf-8")  # the parser reads the declaration's encoding only from bytes
+        urdf = re.sub(rb"^\s*<\?xml[^>]*\?>", b'<?xml version="1.0" encoding="utf-8"?>', urdf)
     try:
         return ET.fromstring(urdf)
     except ET.ParseError as exc:
         raise ValueError(f"robot: could not parse URDF: {exc}") from exc
+
+
+# What planning reads of a URDF: links (their frames and <collision> shapes) and joints. Visuals,
+# materials and textures, inertia, transmissions, sensors and simulator tags are dropped.
+_LINK_KEEP = ("collision", "origin")
+# Joint types whose motion tgo cannot plan for; at the root link they are fixed (a floating base).
+_BASE_JOINT_TYPES = ("floating", "planar")
+
+
+def planning_urdf(urdf: str | bytes) -> tuple[str, list[str]]:
+    """The URDF reduced to what planning reads, as text without an XML declaration, and notes
+    on what was changed. Accepts text or bytes with any encoding declaration. A ``floating`` or
+    ``planar`` joint from the root link is made fixed (the robot is planned with its base fixed
+    where the URDF puts it); one deeper in the tree is an error."""
+    root = _parse_urdf(urdf)
+    if root.tag != "robot":
+        raise ValueError(f"robot: expected a URDF <robot> root element, got <{root.tag}>")
+    notes = []
+    for e in list(root):
+        if e.tag not in ("link", "joint"):
+            root.remove(e)
+    for link in root.findall("link"):
+        for e in list(link):
+            if e.tag not in _LINK_KEEP:
+                link.remove(e)
+    joints = root.findall("joint")
+    children = {j.find("child").get("link") for j in joints if j.find("child") is not None}
+    roots = [l.get("name") for l in root.findall("link") if l.get("name") not in children]
+    for j in joints:
+        if j.get("type") in _BASE_JOINT_TYPES:
+            parent = j.find("parent")
+            if parent is None or parent.get("link") not in roots:
+                raise ValueError(f"robot: joint '{j.get('name')}' has type '{j.get('type')}' inside the tree; tgo plans "
+                                 "for chains of revolute, continuous and prismatic joints: make it 'fixed' in the URDF")
+            notes.append(f"{j.get('type')} joint '{j.get('name')}' from the root link '{parent.get('link')}' treated as "
+                         "fixed: the base stays where the URDF puts it")
+            j.set("type", "fixed")
+    return ET.tostring(root, encoding="unicode"), notes
+
+
+def joint_limits(urdf: str, joints: Sequence[str]) -> tuple[list[float], list[float], list[str]]:
+    """Lower and upper limits of ``joints`` (rad or m) from their ``<limit>`` tags, ±inf for
+    continuous joints, NaN for a revolute or prismatic joint without limits; and the names of
+    those joints (planning needs their limits: pass them with :func:`set_joint_limits`)."""
+    by_name = {j.get("name"): j for j in _parse_urdf(urdf).findall("joint")}
+    low, high, missing = [], [], []
+    for name in joints:
+        j = by_name[name]
+        if j.get("type") == "continuous":
+            low.append(-math.inf), high.append(math.inf)
+            continue
+        lim = j.find("limit")
+        if lim is None or lim.get("lower") is None and lim.get("upper") is None:
+            low.append(math.nan), high.append(math.nan), missing.append(name)
+            continue
+        try:
+            lo, hi = float(lim.get("lower", 0.0)), float(lim.get("upper", 0.0))  # URDF defaults: 0
+        except ValueError:
+            raise ValueError(f"robot: joint '{name}': <limit> lower/upper are not numbers: "
+                             f"{lim.get('lower')!r}, {lim.get('upper')!r}") from None
+        if not (lo <= hi) or math.isnan(lo) or math.isnan(hi):
+            raise ValueError(f"robot: joint '{name}': expected limits with lower <= upper, got [{lo}, {hi}]")
+        low.append(lo), high.append(hi)
+    return low, high, missing
+
+
+def set_joint_limits(urdf: str | bytes, limits: Mapping[str, Sequence[float]]) -> str:
+    """The URDF text with ``<limit lower upper>`` of the named joints set to ``limits``
+    ``{joint: (lower, upper)}`` (rad or m); other attributes of the tag are kept."""
+    root = _parse_urdf(urdf)
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    for name, (lo, hi) in limits.items():
+        if name not in joints:
+            raise ValueError(f"robot: joint limits for unknown joint '{name}', expected one of {sorted(joints)}")
+        lo, hi = float(lo), float(hi)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise ValueError(f"robot: joint '{name}': expected finite limits with lower <= upper, got [{lo}, {hi}]")
+        lim = joints[name].find("limit")
+        if lim is None:
+            lim = ET.SubElement(joints[name], "limit", {"effort": "0", "velocity": "0"})
+        lim.set("lower", repr(lo))
+        lim.set("upper", repr(hi))
+    return ET.tostring(root, encoding="unicode")
 
 
 def collision_shapes(urdf: str) -> list[CollisionShape]:
@@ -326,25 +426,44 @@ def collision_shapes(urdf: str) -> list[CollisionShape]:
     return shapes
 
 
+def package_roots(package: str, base_dir=None, package_dirs=None) -> list[Path]:
+    """Folders that may hold ROS package ``package`` (for ``package://package/...`` paths), in
+    order: ``package_dirs`` (a mapping ``{name: folder}`` or folders that are packages or hold
+    them, as ``--package-path`` gives), ``$ROS_PACKAGE_PATH``, ``share/`` of every prefix in
+    ``$AMENT_PREFIX_PATH`` and ``$CMAKE_PREFIX_PATH``, the share folders of the example-robot-data
+    package, and the folders above ``base_dir`` (the URDF's) named ``package``."""
+    dirs: list[Path] = []
+    if isinstance(package_dirs, Mapping):
+        if package in package_dirs:
+            dirs.append(Path(package_dirs[package]))
+        search = []
+    else:
+        search = [Path(d) for d in package_dirs or ()]
+    search += [Path(d) for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if d]
+    for var in ("AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH"):
+        search += [Path(d) / "share" for d in os.environ.get(var, "").split(os.pathsep) if d]
+    try:
+        erd = find_example_robot_data()
+        search += [erd.parent, erd, erd / "robots"]  # share/, share/example-robot-data, its robots/
+    except ValueError:
+        pass
+    for d in search:
+        dirs += [d] if d.name == package else [d / package]
+    if base_dir is not None:  # a package folder above the URDF
+        dirs += [p for p in [Path(base_dir), *Path(base_dir).parents] if p.name == package]
+    return list(dict.fromkeys(dirs))
+
+
 def _resolve_mesh(filename: str, base_dir, package_dirs) -> Path:
     if filename.startswith("package://"):
-        pkg, _, rest = filename[len("package://") :].partition("/")
-        roots = []
-        if package_dirs and pkg in package_dirs:
-            roots.append(Path(package_dirs[pkg]))
-        if pkg == "example-robot-data":
-            try:
-                roots.append(find_example_robot_data())
-            except ValueError:
-                pass
-        if base_dir is not None:  # a package folder above the URDF
-            for parent in [Path(base_dir), *Path(base_dir).parents]:
-                if parent.name == pkg:
-                    roots.append(parent)
+        rest = filename[len("package://") :].lstrip("/")  # package:///name/... (an empty host) is package://name/...
+        pkg, _, rest = rest.partition("/")
+        roots = package_roots(pkg, base_dir, package_dirs)
         for root in roots:
             if (root / rest).is_file():
                 return root / rest
-        raise ValueError(f"robot: mesh '{filename}' not found (package '{pkg}'); pass package_dirs={{'{pkg}': path}}")
+        raise ValueError(f"robot: mesh '{filename}' not found: no folder of package '{pkg}' holds {rest}; pass "
+                         f"--package-path DIR (package_dirs=[DIR]) with DIR the folder '{pkg}' or a folder that holds it")
     if filename.startswith("file://"):
         filename = filename[len("file://") :]
     path = Path(filename)
@@ -386,17 +505,22 @@ def _cover_shape(sh: CollisionShape, spacing, box_cells, mesh_pitch, base_dir, p
     return centres, radii
 
 
-def mesh_spheres(mesh, pitch: float) -> tuple[np.ndarray, np.ndarray]:
+def mesh_spheres(mesh, pitch: float, max_voxels: int = MESH_MAX_VOXELS) -> tuple[np.ndarray, np.ndarray]:
     """Spheres (centres (n, 3), radii (n,)) covering a trimesh mesh: cubic voxels of side
     ``pitch`` whose centre is inside the mesh or within the voxel's half-diagonal of its surface,
     each with a sphere of that half-diagonal's radius. For a mesh that is not watertight only the
-    surface is covered."""
+    surface is covered. The grid over the mesh's bounding box has at most ``max_voxels`` cells:
+    for a larger mesh the pitch grows until it fits, so memory and time stay bounded."""
     import trimesh
 
     if not pitch > 0:
         raise ValueError(f"mesh spheres: expected pitch > 0, got {pitch}")
-    half = pitch * math.sqrt(3.0) / 2
     lo, hi = mesh.bounds
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError("mesh spheres: the mesh has no finite vertices")
+    while np.prod(np.floor((hi - lo) / pitch) + 2) > max_voxels:
+        pitch *= 1.1
+    half = pitch * math.sqrt(3.0) / 2
     axes = [np.arange(a - pitch / 2, b + pitch, pitch) for a, b in zip(lo, hi)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     _, dist, _ = trimesh.proximity.closest_point(mesh, grid)
@@ -505,8 +629,8 @@ class KinematicState:
     """
 
     positions: Tensor  # (..., K, P)
-    joint_axes: Tensor  # (D, Bf, 3) world joint axes
-    joint_origins: Tensor  # (D, Bf, 3) world joint origins
+    joint_axes: Tensor  # (M, Bf, 3) world axes of the motions (M = D without mimic joints)
+    joint_origins: Tensor  # (M, Bf, 3) world origins of the motions
     points_world: Tensor  # (K, Bf, 3) world point positions
     robot: "Robot"
     batch_shape: torch.Size
@@ -519,9 +643,20 @@ class KinematicState:
         rev = torch.linalg.cross(z[None].expand_as(lever), lever, dim=-1)
         cols = torch.where(r["is_revolute"][None, :, None, None], rev, z[None].expand_as(lever))
         cols = cols * r["point_mask"][:, :, None, None]  # (K, D, Bf, 3)
-        cols = cols[..., r["task_axes"]]  # (K, D, Bf, P)
-        J = cols.permute(2, 0, 3, 1)  # (Bf, K, P, D)
+        cols = cols[..., r["task_axes"]]  # (K, M, Bf, P)
+        J = self.to_joints(cols.permute(2, 0, 3, 1))  # (Bf, K, P, D)
         return J.reshape(*self.batch_shape, *J.shape[1:])
+
+    def to_joints(self, x: Tensor) -> Tensor:
+        """Per-motion values (..., M) -> per-joint values (..., D): a mimic frame's column is added
+        to its leader's, times the multiplier (no-op without mimic joints)."""
+        A = self.robot._consts(self.points_world)["motion_map"]
+        return x if A is None else x @ A
+
+    def from_joints(self, x: Tensor) -> Tensor:
+        """Per-joint (..., D) -> per-motion (..., M) values, the transpose of :meth:`to_joints`."""
+        A = self.robot._consts(self.points_world)["motion_map"]
+        return x if A is None else x @ A.T
 
     def every(self, step: int) -> "KinematicState":
         """This state at every ``step``-th sample of the last batch dimension (e.g. the waypoints
@@ -538,15 +673,18 @@ class KinematicState:
         return KinematicState(pos, pick(self.joint_axes), pick(self.joint_origins), pick(self.points_world),
                               self.robot, pos.shape[:-2])
 
-    def jacobian_world(self, point: int = 0) -> Tensor:
+    def jacobian_world(self, point: int = 0, per_motion: bool = False) -> Tensor:
         """Full 3-D positional Jacobian of one point, (..., 3, D) in world coordinates (rows not
-        reduced to the task axes); columns of joints that do not move the point are zero."""
+        reduced to the task axes); columns of joints that do not move the point are zero.
+        ``per_motion``: (..., 3, M), one column per motion (see :meth:`to_joints`)."""
         r = self.robot._consts(self.points_world)
         z, o = self.joint_axes, self.joint_origins  # (D, Bf, 3)
         p = self.points_world[point]  # (Bf, 3)
         rev = torch.linalg.cross(z, p[None] - o, dim=-1)
         cols = torch.where(r["is_revolute"][:, None, None], rev, z) * r["point_mask"][point][:, None, None]
-        J = cols.permute(1, 2, 0)  # (Bf, 3, D)
+        J = cols.permute(1, 2, 0)  # (Bf, 3, M)
+        if not per_motion:
+            J = self.to_joints(J)
         return J.reshape(*self.batch_shape, *J.shape[1:])
 
     def vjp(self, point_grads: Tensor) -> Tensor:
@@ -575,7 +713,7 @@ class KinematicState:
         o = self.joint_origins.permute(1, 2, 0)
         pris = (z * sum_g).sum(1)  # (Bf, D)
         rev = (z * (sum_pxg - torch.linalg.cross(o, sum_g, dim=1))).sum(1)
-        out = torch.where(r["is_revolute"], rev, pris)
+        out = self.to_joints(torch.where(r["is_revolute"], rev, pris))  # (Bf, D)
         return out.reshape(*self.batch_shape, -1)
 
     def point_vjp(self, point_vectors: Tensor, first: int = 0) -> Tensor:
@@ -605,7 +743,7 @@ class KinematicState:
         top = torch.where(rev, -torch.linalg.cross(z, o, dim=-1), z)  # (Bf, D, 3): multiplies a
         bottom = torch.where(rev, z, torch.zeros_like(z))  # multiplies p × a
         screws = torch.cat([top, bottom], -1).transpose(1, 2)  # (Bf, 6, D)
-        out = (six @ screws) * r["point_mask"][pts]  # (Bf, K', D)
+        out = self.to_joints((six @ screws) * r["point_mask"][pts])  # (Bf, K', D)
         return out.reshape(*self.batch_shape, K, -1)
 
 
@@ -628,6 +766,7 @@ class Robot:
         name: str = "robot",
     ):
         self.name = name
+        urdf, self.notes = planning_urdf(urdf)
         self._urdf = urdf
         try:
             chain = pk.build_chain_from_urdf(urdf)
@@ -638,7 +777,8 @@ class Robot:
             self._tree = KinematicTree.from_urdf(urdf)
         except ValueError as exc:
             raise ValueError(f"robot '{name}': {exc}") from None
-        self.joint_names: list[str] = list(chain.get_joint_parameter_names())
+        tree = self._tree
+        self.joint_names: list[str] = list(tree.joint_names)  # mimic joints follow their leader: not DOFs
         self.link_names: list[str] = list(chain.get_frame_names(exclude_fixed=False))
         self.dof = len(self.joint_names)
         if self.dof == 0:
@@ -648,7 +788,7 @@ class Robot:
                 raise ValueError(f"robot '{name}': unknown link '{link}', expected one of {self.link_names}")
         # Links that no joint moves (the base) are left out of the body: their spheres would add
         # a constant to the obstacle cost and could never be moved out of a collision.
-        moving = chain._dof_ancestor_mask.any(0)  # (F,) frame has a movable ancestor joint
+        moving = tree.ancestor_mask.any(0)  # (F,) frame has a movable ancestor joint
         self.static_links = tuple(l for l in self.link_names if not bool(moving[chain.frame_to_idx[l]]))
         keep = np.array([bool(moving[chain.frame_to_idx[l]]) for l in body.links], dtype=bool)
         if body.links and not keep.any():
@@ -663,8 +803,8 @@ class Robot:
         self.end_effector_link = end_effector
         self.body = body
         self.num_body_points = len(body.links)
-        low, high = chain.get_joint_limits()
-        self.lower = torch.tensor(low, dtype=torch.float64)
+        low, high, self.unlimited_joints = joint_limits(urdf, self.joint_names)
+        self.lower = torch.tensor(low, dtype=torch.float64)  # (D,) NaN where the URDF gives no limit
         self.upper = torch.tensor(high, dtype=torch.float64)
         self.body_radii = torch.as_tensor(body.radii, dtype=torch.float64)
 
@@ -672,13 +812,16 @@ class Robot:
         self._point_frame_idx = torch.tensor([chain.frame_to_idx[l] for l in point_links], dtype=torch.long)
         offsets = np.concatenate([np.asarray(ee_offset, dtype=np.float64).reshape(1, 3), body.offsets], 0)
         self._point_offsets = torch.as_tensor(offsets)  # (K, 3)
-        ancestors = chain._dof_ancestor_mask.to(torch.float64)  # (D, F)
-        self._point_mask = ancestors[:, self._point_frame_idx].T.contiguous()  # (K, D)
-        self._dof_frame_idx = chain._dof_frame_indices.clone()
-        self._is_revolute = chain._dof_is_revolute.clone()
-        self._axes = torch.as_tensor(self._tree.axes, dtype=torch.float64)  # unit axes, parsed in float64
-        # (D, D): joint i is joint j or one of its ancestors (for derivatives of Jacobians)
-        self._joint_ancestor = chain._dof_ancestor_mask[:, chain._dof_frame_indices].to(torch.bool)
+        # Jacobians are built over the M motions (frames a joint moves: the joints' own, then mimic
+        # frames) and mapped to the D joints by the (M, D) multipliers (None without mimic joints).
+        ancestors = tree.motion_ancestor_mask.to(torch.float64)  # (M, F)
+        self._point_mask = ancestors[:, self._point_frame_idx].T.contiguous()  # (K, M)
+        self._dof_frame_idx = tree.motion_frame_idx.clone()  # (M,)
+        self._is_revolute = tree.motion_revolute.clone()  # (M,)
+        self._axes = tree.motion_axes.clone()  # (M, 3) unit axes, parsed in float64
+        self._motion_map = tree.motion_map.clone() if tree.has_mimic else None  # (M, D)
+        # (M, M): motion i is motion j or one of its ancestors (for derivatives of Jacobians)
+        self._joint_ancestor = tree.motion_ancestor_mask[:, tree.motion_frame_idx].to(torch.bool)
         self._cache: dict = {}
         ee_idx = chain.frame_to_idx[end_effector]
         self._skeleton_idx = torch.as_tensor(chain.parents_indices[ee_idx], dtype=torch.long).reshape(-1)
@@ -690,7 +833,7 @@ class Robot:
         reads all of them off one FK pass. Row k (a point on frame f with offset o):
         [o, 1] at columns 4f..4f+3 (R o + t); row K + j (joint j moving frame f, axis a):
         [a, 0] (R a); row K + D + j: [0, 0, 0, 1] (t)."""
-        K, D, F = len(self._point_frame_idx), self.dof, self._tree.num_frames
+        K, D, F = len(self._point_frame_idx), self._tree.num_motions, self._tree.num_frames
         S = torch.zeros(K + 2 * D, 4 * F, dtype=torch.float64)
         for k, f in enumerate(self._point_frame_idx.tolist()):
             S[k, 4 * f : 4 * f + 3] = self._point_offsets[k]
@@ -712,21 +855,29 @@ class Robot:
         name: str | None = None,
         fixed_joints: Mapping[str, float] | None = None,
         sphere_options: Mapping | None = None,
+        package_dirs: Mapping[str, str | Path] | Sequence[str | Path] | None = None,
+        limits: Mapping[str, Sequence[float]] | None = None,
     ) -> "Robot":
-        """Load a URDF file. ``body_points`` is a :class:`BodySpheres`, a list of entries for
-        :meth:`BodySpheres.from_spec`, a YAML file (see :meth:`BodySpheres.load`), or ``"auto"``:
-        spheres derived from the URDF's collision shapes (:meth:`BodySpheres.from_urdf`, with
-        ``sphere_options``; meshes are looked up relative to the URDF). Without body points the
-        end effector alone is checked for collision. ``fixed_joints`` ``{joint: value}`` turns
-        joints into fixed ones (:func:`fix_joints`), e.g. a gripper's fingers."""
+        """Load a URDF file (any XML encoding). ``body_points`` is a :class:`BodySpheres`, a list
+        of entries for :meth:`BodySpheres.from_spec`, a YAML file (see :meth:`BodySpheres.load`),
+        or ``"auto"``: spheres derived from the URDF's collision shapes
+        (:meth:`BodySpheres.from_urdf`, with ``sphere_options``; meshes are looked up relative to
+        the URDF and ``package://`` paths through ``package_dirs``, see :func:`package_roots`).
+        Without body points the end effector alone is checked for collision. ``fixed_joints``
+        ``{joint: value}`` turns joints into fixed ones (:func:`fix_joints`), e.g. a gripper's
+        fingers; ``limits`` ``{joint: (lower, upper)}`` sets joint limits
+        (:func:`set_joint_limits`), e.g. for a joint whose URDF gives none."""
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"robot: URDF file not found: {path}")
-        urdf = path.read_text()
+        urdf = path.read_bytes()  # bytes: the parser honours the file's encoding declaration
         if fixed_joints:
             urdf = fix_joints(urdf, fixed_joints)
+        if limits:
+            urdf = set_joint_limits(urdf, limits)
         if isinstance(body_points, str) and body_points == "auto":
-            body = BodySpheres.from_urdf(urdf, base_dir=path.parent, **dict(sphere_options or {}))
+            options = {"package_dirs": package_dirs, **dict(sphere_options or {})}
+            body = BodySpheres.from_urdf(urdf, base_dir=path.parent, **options)
         elif isinstance(body_points, (str, Path)):
             body = BodySpheres.load(body_points)
         elif body_points is None:
@@ -822,6 +973,7 @@ class Robot:
                 radii=self.body_radii.to(like),
                 skeleton_idx=self._skeleton_idx.to(**kw),
                 readout=self._readout.to(like),
+                motion_map=None if self._motion_map is None else self._motion_map.to(like),
             )
         return self._cache[key]
 
@@ -866,7 +1018,7 @@ class Robot:
         batch_shape = q.shape[:-1]
         qf = q.reshape(-1, self.dof)
         W = self._tree.forward_columns(qf)  # (F, 4, Bf, 3) pose columns of every frame
-        Bf, K, D = qf.shape[0], c["point_frame_idx"].shape[0], self.dof
+        Bf, K, D = qf.shape[0], c["point_frame_idx"].shape[0], self._tree.num_motions
         out = (c["readout"] @ W.reshape(-1, Bf * 3)).reshape(-1, Bf, 3)  # one GEMM, (K + 2D, Bf, 3)
         pw, z, o = out[:K], out[K : K + D], out[K + D :]  # points, joint axes, joint origins
         pos = (pw if self.task_axes == (0, 1, 2) else pw[..., c["task_axes"]]).transpose(0, 1)  # (Bf, K, P)
