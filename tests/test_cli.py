@@ -8,6 +8,7 @@ code 2, print its expected message on one error line, show no traceback and leav
 from __future__ import annotations
 
 import json
+import math
 import re
 import shlex
 import shutil
@@ -40,7 +41,8 @@ def _argv(template: str, out: Path) -> list[str]:
 
 def test_corpus_holds_at_least_30_malformed_files():
     files = {p.name for p in CORPUS.iterdir()} - {"cases.yaml", "make_corpus.py", "README.md"}
-    good = {"demos_ok.npz", "csv_ok_a.csv", "csv_ok_b.csv", "csv_with_context.csv", "two_link.urdf"}
+    good = {"demos_ok.npz", "csv_ok_a.csv", "csv_ok_b.csv", "csv_with_context.csv", "two_link.urdf",
+            "mesh_box.dae", "mesh_huge_box.stl"}  # the last two: meshes the corpus URDFs use
     malformed = files - good
     assert len(malformed) >= 30, sorted(malformed)
     referenced = {Path(w).name for args, _ in CASES.values() for w in shlex.split(args) if "{corpus}/" in w}
@@ -151,12 +153,17 @@ def test_csv_demonstrations_plan_and_columns_by_name(tmp_path, capsys):
     np.testing.assert_array_equal(outs[0], outs[1])
 
 
-def test_millimetre_point_cloud_is_warned_about(tmp_path, capsys):
+def test_millimetre_point_cloud_is_refused_unless_units_given(tmp_path, capsys):
     pts = np.array([[900.0, 600.0, 0.0], [910.0, 600.0, 0.0], [900.0, 610.0, 0.0]])
     cloud = tmp_path / "cloud.xyz"
     np.savetxt(cloud, pts)
     out = tmp_path / "run"
+    # without --units: no obstacle within twice the arm's reach is an input error naming millimetres
     code, _, stderr = run(["plan", *PLANAR, "--point-cloud", cloud, "--iterations", 3, "--out", out, "--quiet"], capsys)
+    assert code == cli.EXIT_INPUT and "look like millimetres read as metres: pass --units mm" in stderr
+    assert not out.exists()
+    # --units m given explicitly: planned as they are, with a warning
+    code, _, stderr = run(["plan", *PLANAR, "--point-cloud", cloud, "--units", "m", "--iterations", 3, "--out", out, "--quiet"], capsys)
     assert code in (cli.EXIT_OK, cli.EXIT_COLLISION)
     assert "looks like millimetres" in stderr
     m = json.loads((out / "metrics.json").read_text())
@@ -289,10 +296,19 @@ def test_multiple_seeds(tmp_path, capsys):
     ball = tmp_path / "ball.yaml"
     ball.write_text(f"spheres:\n  - {{name: ball, center: [{x}, {y}], radius: 0.05}}\n")
     out = tmp_path / "run"
-    code, _, stderr = run(["plan", *PLANAR, "--obstacles", ball, "--iterations", 20, "--seeds", 8, "--out", out], capsys)
-    assert "of 8 kept" in stderr
+    code, stdout, stderr = run(["plan", *PLANAR, "--obstacles", ball, "--iterations", 20, "--seeds", 8, "--out", out], capsys)
     m = json.loads((out / "metrics.json").read_text())
-    assert m["seeds"]["count"] == 8
+    seeds = m["seeds"]
+    assert seeds["count"] == 8 and len(seeds["per_seed"]) == 8
+    kept = seeds["kept"]
+    assert f"seed {kept} of 8 kept" in stdout
+    for r in seeds["per_seed"]:  # every seed's status and cost, on stdout too
+        assert r["status"] in ("converged", "stalled", "max_iterations", "backed_off") and math.isfinite(r["cost"])
+        assert f"{r['seed']}: {r['status']}, cost {r['cost']:.6g}" in stdout
+    # the kept seed is the plan written, and the cheapest of the feasible seeds (of all, if none is)
+    assert seeds["per_seed"][kept]["cost"] == m["cost_final"] and seeds["per_seed"][kept]["collision_free"] == m["collision_free"]
+    ok = [r for r in seeds["per_seed"] if r["collision_free"] and r["within_limits"]] or seeds["per_seed"]
+    assert m["cost_final"] == min(r["cost"] for r in ok)
     assert code == (cli.EXIT_OK if m["collision_free"] else cli.EXIT_COLLISION)
     with np.load(out / "trajectory.npz") as f:
         q = torch.as_tensor(f["q"])[None]

@@ -50,6 +50,17 @@ def _joint_value(text: str) -> tuple[str, float]:
     return name, _finite(value)
 
 
+def _joint_range(text: str) -> tuple[str, tuple[float, float]]:
+    name, sep, value = text.partition("=")
+    lo, comma, hi = value.partition(",")
+    if not sep or not name or not comma:
+        raise argparse.ArgumentTypeError(f"expected JOINT=LOWER,UPPER, got {text!r}")
+    lo, hi = _finite(lo), _finite(hi)
+    if lo > hi:
+        raise argparse.ArgumentTypeError(f"expected LOWER <= UPPER, got {text!r}")
+    return name, (lo, hi)
+
+
 def _finite(text: str) -> float:
     try:
         v = float(text)
@@ -78,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--fixed-joint", action="append", type=_joint_value, default=[], metavar="JOINT=VALUE",
                    help="URDF: freeze a joint at a value (repeatable), e.g. gripper fingers")
     g.add_argument("--task-axes", type=int, nargs="+", help="URDF: world axes of the task space (planar robot: 0 1)")
+    g.add_argument("--joint-limit", action="append", type=_joint_range, default=[], metavar="JOINT=LOWER,UPPER",
+                   help="URDF: limits of a joint (rad or m; repeatable), for a joint the URDF gives none or to narrow them")
+    _package_path_flag(g)
     g = p.add_argument_group("demonstrations")
     g.add_argument("--demos", required=True, nargs="+",
                    help="one .npz (tgo.Demonstrations.save) or one CSV per demonstration (time + joint columns)")
@@ -92,7 +106,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--obstacles", action="append", default=[], metavar="FILE",
                    help="YAML file of obstacle primitives (spheres, boxes, cylinders), repeatable")
     g.add_argument("--voxel", type=_finite, default=0.02, help="voxel size (m) of the point-cloud spheres (default 0.02)")
-    g.add_argument("--units", choices=("m", "cm", "mm"), default="m", help="unit of the point clouds (default m)")
+    g.add_argument("--units", choices=("m", "cm", "mm"), default=None,
+                   help="unit of the point clouds and the default of obstacle YAMLs (default m; without --units, a scene "
+                        "whose nearest obstacle is over twice the robot's reach from its base is refused as a likely "
+                        "unit mistake)")
     g = p.add_argument_group("planner")
     g.add_argument("--method", choices=("tgo", "chomp"), default=None, help="tgo (default) or the CHOMP baseline")
     g.add_argument("--config", metavar="FILE", help="YAML file of planner settings (tgo.PlannerConfig fields)")
@@ -123,9 +140,16 @@ def build_parser() -> argparse.ArgumentParser:
     q = sub.add_parser("info", help="summarize a demonstrations, scene, trajectory, URDF or .rrd file")
     q.add_argument("file", help="a .npz, .csv, .yaml, point cloud, .urdf or .rrd file")
     q.add_argument("--json", action="store_true", help="print the summary as JSON")
+    _package_path_flag(q)
     q.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
     q.set_defaults(func=cmd_info)
     return parser
+
+
+def _package_path_flag(group) -> None:
+    group.add_argument("--package-path", action="append", default=[], metavar="DIR",
+                       help="URDF: a folder for package:// mesh paths, the package itself or a folder holding packages "
+                            "(repeatable; also searched: $ROS_PACKAGE_PATH, share/ of $AMENT_PREFIX_PATH)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -268,14 +292,18 @@ def cmd_plan(args) -> int:
         raise InputError(f"--out: cannot write into {existing} (permission denied)")
 
     # ---------------------------------------------------------------- inputs (all checked before any output)
-    robot = inputs.load_robot(args.robot, args.ee_link, args.body_spheres, dict(args.fixed_joint) or None, args.task_axes)
+    robot = inputs.load_robot(args.robot, args.ee_link, args.body_spheres, dict(args.fixed_joint) or None, args.task_axes,
+                              args.package_path, dict(args.joint_limit) or None)
+    inputs.require_joint_limits(robot)
     _log(args, f"robot '{robot.name}': {robot.dof} joints, {robot.num_body_points} body spheres, end effector "
                f"'{robot.end_effector_link}'")
     demos = inputs.load_demonstrations(args.demos, robot)
     context, w = inputs.parse_context(args.context, demos)
     warnings += w
     cfg = planner_config(args)
-    obstacles = inputs.load_obstacles(robot, args.point_cloud, args.obstacles, args.voxel, args.units)
+    obstacles = inputs.load_obstacles(robot, args.point_cloud, args.obstacles, args.voxel, args.units or "m")
+    if args.units is None:
+        inputs.check_obstacle_units(robot, obstacles, args.point_cloud, args.obstacles)
     warnings += obstacles.warnings
     for message in warnings:
         print(f"tgo plan: warning: {message}", file=sys.stderr)
@@ -334,7 +362,7 @@ def cmd_plan(args) -> int:
             best = int(ms.best_seed[0])
             result = ms.all[ms.index(0, best)]
             result.initial = on["init"]  # the problem's initial trajectory (seed 0), not the perturbed seed
-            _log(args, f"seed {best} of {args.seeds} kept; {int(ms.num_feasible[0])} of {args.seeds} collision-free")
+            seeds = _seed_report(ms, best)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     finally:
@@ -348,7 +376,10 @@ def cmd_plan(args) -> int:
     if duration is None:
         stamps = demos.metadata.get("durations_s")
         duration = float(np.mean(stamps)) if isinstance(stamps, list) and stamps else 1.0
+    if args.seeds == 1:
+        seeds = _seed_report(None, 0, result)
     metrics = _metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings, plan_s, time.perf_counter() - t0, duration)
+    metrics["seeds"].update(seeds)
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
@@ -368,6 +399,11 @@ def cmd_plan(args) -> int:
            "backed_off": "backed off after"}[ended]
     print(f"tgo plan: {status}: {gap}, {how} {int(result.iterations[0])} iterations ({int(result.evaluations[0])} "
           f"evaluations), {plan_s:.2f} s; wrote {', '.join(OUTPUT_FILES)} to {out}")
+    if args.seeds > 1:
+        rows = "; ".join(f"{r['seed']}: {r['status']}, cost {r['cost']:.6g}, "
+                         f"{'collision-free' if r['collision_free'] else 'in collision'}"
+                         + ("" if r["within_limits"] else ", outside the limits") for r in seeds["per_seed"])
+        print(f"tgo plan: seed {seeds['kept']} of {args.seeds} kept ({seeds['rule']}); seeds {rows}")
     if not bool(result.collision_free[0]) and args.seeds == 1:
         print(f"tgo plan: hint: the plan ended ({ended}) in collision, in a local minimum of the cost or on its way to "
               "one; --seeds 4 starts from several initial trajectories and keeps the best collision-free one",
@@ -376,6 +412,20 @@ def cmd_plan(args) -> int:
         print("tgo plan: warning: the optimization met a NaN/inf cost and backed off its step; the trajectory is the "
               "best finite one reached", file=sys.stderr)
     return EXIT_OK if ok else EXIT_COLLISION
+
+
+def _seed_report(ms, best: int, result=None) -> dict:
+    """Which seed was kept, why, and every seed's status, final cost and checks (for metrics.json
+    and stdout). ``ms`` a MultiStartResult of one problem, or None with the single ``result``."""
+    res = result if ms is None else ms.all
+    rows = range(1) if ms is None else [ms.index(0, s) for s in range(ms.seeds)]
+    per_seed = [{"seed": s, "status": res.status_names[r], "cost": float(res.cost[r, -1]),
+                 "iterations": int(res.iterations[r]), "collision_free": bool(res.collision_free[r]),
+                 "within_limits": bool(res.within_limits[r])} for s, r in enumerate(rows)]
+    feasible = ms is None or bool(ms.feasible[0])
+    rule = ("the lowest final cost among the collision-free seeds within the limits" if feasible
+            else "no seed is collision-free within the limits: the lowest final cost")
+    return {"kept": int(best), "rule": rule, "per_seed": per_seed}
 
 
 def _device(name: str):
@@ -492,7 +542,7 @@ def cmd_info(args) -> int:
     elif suffix in (".yaml", ".yml"):
         summary = _info_yaml(path)
     elif suffix == ".urdf":
-        summary = _info_urdf(path)
+        summary = _info_urdf(path, args.package_path)
     elif suffix == ".csv" and _looks_like_demo_csv(path):
         summary = _info_csv(path)
     elif suffix in POINT_CLOUD_SUFFIXES:
@@ -590,13 +640,44 @@ def _info_yaml(path: Path) -> dict:
     raise InputError(f"{path}: expected a YAML mapping, got {type(data).__name__}")
 
 
-def _info_urdf(path: Path) -> dict:
-    from .inputs import load_robot
+def _info_urdf(path: Path, package_dirs: Sequence[str] = ()) -> dict:
+    """The robot's kinematics and collision geometry, without building body spheres (mesh files
+    are only located, not read)."""
+    from .inputs import InputError, load_robot
+    from .robot import collision_shapes, _resolve_mesh
 
-    robot = load_robot(path)
-    return {"file": str(path), "kind": "robot URDF", "name": robot.name, "dof": robot.dof, "joints": robot.joint_names,
-            "lower": robot.lower.tolist(), "upper": robot.upper.tolist(), "links": robot.link_names,
-            "default_end_effector": robot.end_effector_link, "body_spheres": robot.num_body_points}
+    robot = load_robot(path, body_spheres="none", package_dirs=package_dirs)
+    shapes = collision_shapes(robot._urdf)
+    missing = []
+    for sh in shapes:
+        if sh.kind == "mesh":
+            try:
+                _resolve_mesh(sh.params["filename"], path.parent, list(package_dirs))
+            except ValueError as exc:
+                missing.append(str(exc))
+    if missing:
+        raise InputError(f"robot URDF: {path}: {missing[0]}" + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
+    kinds: dict[str, int] = {}
+    for sh in shapes:
+        kinds[sh.kind] = kinds.get(sh.kind, 0) + 1
+    limit = lambda v: [None if math.isnan(x) else x for x in v.tolist()]  # JSON has no NaN: null = no limit
+    tree = robot._tree
+    mimic = {tree.frame_names[int(f)]: robot.joint_names[int(j)]
+             for f, j in zip(tree.motion_frame_idx[robot.dof:], tree.motion_joint[robot.dof:])}
+    out = {"file": str(path), "kind": "robot URDF", "name": robot.name, "dof": robot.dof, "joints": robot.joint_names,
+           "lower": limit(robot.lower), "upper": limit(robot.upper), "links": robot.link_names,
+           "base": f"root link '{tree.frame_names[0]}', fixed in the world (tgo plans the joints with the base fixed)",
+           "default_end_effector": robot.end_effector_link, "reach_m": round(robot.reach(), 4),
+           "collision_shapes": kinds or "none (the end effector alone is checked for collisions)"}
+    if mimic:
+        out["mimic_links"] = {link: f"follows joint '{leader}'" for link, leader in mimic.items()}
+    notes = list(robot.notes)
+    if robot.unlimited_joints:
+        out["joints_without_limits"] = robot.unlimited_joints
+        notes.append("tgo plan needs limits for these joints: --joint-limit JOINT=LOWER,UPPER or --fixed-joint JOINT=VALUE")
+    if notes:
+        out["notes"] = notes
+    return out
 
 
 def _looks_like_demo_csv(path: Path) -> bool:

@@ -41,7 +41,6 @@ import csv
 import dataclasses
 import math
 import re
-import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -52,7 +51,7 @@ from torch import Tensor
 
 from .benchmarks import obstacle_scene, quaternion_matrix
 from .demos import Demonstrations
-from .robot import BUILTIN_ROBOTS, BodySpheres, Robot, rpy_matrix
+from .robot import BUILTIN_ROBOTS, BodySpheres, Robot, _parse_urdf, rpy_matrix
 from .scene import Scene
 
 __all__ = [
@@ -65,6 +64,8 @@ __all__ = [
     "load_obstacles",
     "collisions",
     "check_joint_limits",
+    "require_joint_limits",
+    "check_obstacle_units",
     "UNITS",
 ]
 
@@ -74,7 +75,7 @@ UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 MM_SUSPICION_M = 20.0
 MANY_SPHERES = 5000  # voxel spheres of one point cloud above which a warning suggests a coarser voxel
 TIME_COLUMNS = ("time", "t")
-URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
+URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")  # the last two at the root only
 _CONTEXT_COLUMN = re.compile(r"^(context|context_.*|ctx_.*)$", re.IGNORECASE)
 
 
@@ -111,14 +112,16 @@ def _yaml(path: Path, what: str) -> Any:
 
 
 # ====================================================================== robots
-def _deepest_leaf(children: dict[str, list[str]], link: str) -> str:
-    """The last link of the longest chain below ``link`` (a default end effector)."""
+def _deepest_leaf(children: dict[str, list[str]], link: str, moved: set[str] = frozenset()) -> str:
+    """The last link of the longest chain below ``link`` (a default end effector), among the
+    links in ``moved`` (those a joint moves) when there are any."""
     depth, best, todo = {link: 0}, link, [link]
     while todo:
         here = todo.pop()
         for c in children.get(here, []):
             depth[c] = depth[here] + 1
-            best = c if depth[c] > depth[best] else best
+            if (c in moved) >= (best in moved) and ((c in moved) > (best in moved) or depth[c] > depth[best]):
+                best = c
             todo.append(c)
     return best
 
@@ -129,17 +132,23 @@ def load_robot(
     body_spheres: str | Path | None = "auto",
     fixed_joints: dict[str, float] | None = None,
     task_axes: Sequence[int] | None = None,
+    package_dirs: Sequence[str | Path] = (),
+    joint_limits: dict[str, tuple[float, float]] | None = None,
 ) -> Robot:
     """A built-in robot name (``planar3``, ``panda``) or a URDF file.
 
     For a URDF, ``end_effector`` is a link name (default: the last link of the longest chain),
-    ``body_spheres`` ``"auto"`` (spheres covering the ``<collision>`` shapes) or a YAML file (see
-    :meth:`tgo.BodySpheres.load`), ``fixed_joints`` ``{joint: value}`` freezes joints (e.g. a
-    gripper's fingers) and ``task_axes`` picks the world axes of a planar robot (default x y z)."""
+    ``body_spheres`` ``"auto"`` (spheres covering the ``<collision>`` shapes), ``"none"`` (the
+    end effector alone) or a YAML file (see :meth:`tgo.BodySpheres.load`), ``fixed_joints``
+    ``{joint: value}`` freezes joints (e.g. a gripper's fingers), ``task_axes`` picks the world
+    axes of a planar robot (default x y z), ``package_dirs`` are folders for ``package://``
+    paths (:func:`tgo.robot.package_roots`) and ``joint_limits`` ``{joint: (lower, upper)}``
+    sets limits the URDF lacks or overrides them."""
     text = str(spec)
     if text in BUILTIN_ROBOTS:
-        if any(v is not None for v in (end_effector, task_axes)) or fixed_joints:
-            _fail(f"robot: options --ee-link, --task-axes and --fixed-joint apply to URDF files, not to the built-in '{text}'")
+        if any(v is not None for v in (end_effector, task_axes)) or fixed_joints or package_dirs or joint_limits:
+            _fail(f"robot: options --ee-link, --task-axes, --fixed-joint, --joint-limit and --package-path apply to URDF "
+                  f"files, not to the built-in '{text}'")
         try:
             if text == "panda" and body_spheres not in (None, "auto"):
                 return Robot.builtin("panda", body_points=_existing(body_spheres, "body spheres"))
@@ -149,16 +158,19 @@ def load_robot(
     path = Path(text)
     if path.suffix.lower() != ".urdf" and not path.exists():
         _fail(f"robot: '{text}' is neither a built-in robot {list(BUILTIN_ROBOTS)} nor a URDF file")
-    urdf = _read_text(path, "robot URDF")
+    raw = _read_bytes(path, "robot URDF")
     try:
-        root = ET.fromstring(urdf)
-    except ET.ParseError as exc:
-        _fail(f"robot URDF: {path}: not valid XML: {exc}")
+        root = _parse_urdf(raw)
+    except ValueError as exc:
+        _fail(f"robot URDF: {path}: not valid XML: {str(exc).split(': ', 2)[-1]}")
     if root.tag != "robot":
         _fail(f"robot URDF: {path}: expected a <robot> root element, got <{root.tag}>")
     links = [l.get("name") for l in root.findall("link")]
     if not links:
-        _fail(f"robot URDF: {path}: the file has no <link> elements")
+        xacro = b"xacro" in raw
+        _fail(f"robot URDF: {path}: the file has no <link> elements"
+              + ("; it is a xacro file or wrapper, not an expanded URDF: expand it with `xacro FILE.urdf.xacro > "
+                 "robot.urdf` (with the arguments it needs) and pass the result" if xacro else ""))
     where = f"robot URDF: {path}"
     twice = sorted({l for l in links if links.count(l) > 1})
     if twice:
@@ -181,13 +193,10 @@ def load_robot(
         if ends["child"] in parent_of:
             _fail(f"{where}: link '{ends['child']}' is the child of two joints ('{parent_of[ends['child']]}' and '{name}')")
         parent_of[ends["child"]] = name
-        if kind in ("revolute", "prismatic"):
-            lim = j.find("limit")
-            if lim is None or lim.get("lower") is None or lim.get("upper") is None:
-                _fail(f"{where}: {kind} joint '{name}' has no <limit lower=... upper=...>; the URDF format requires one "
-                      "(use type 'continuous' for an unlimited revolute joint)")
+        lim = j.find("limit")
+        if kind in ("revolute", "prismatic") and lim is not None and (lim.get("lower"), lim.get("upper")) != (None, None):
             try:
-                lo, hi = float(lim.get("lower")), float(lim.get("upper"))
+                lo, hi = float(lim.get("lower", 0.0)), float(lim.get("upper", 0.0))
             except ValueError:
                 _fail(f"{where}: joint '{name}': <limit> lower/upper are not numbers: {lim.get('lower')!r}, {lim.get('upper')!r}")
             if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
@@ -207,23 +216,55 @@ def load_robot(
     if len(seen) != len(links):
         _fail(f"{where}: links {sorted(set(links) - seen)} cannot be reached from the root link '{roots[0]}' "
               "(the joints form a cycle)")
-    for name in fixed_joints or {}:
-        if name not in joint_names:
-            _fail(f"robot URDF: {path}: --fixed-joint names an unknown joint '{name}', the URDF has {joint_names}")
+    for flag, names in (("--fixed-joint", fixed_joints), ("--joint-limit", joint_limits)):
+        for name in names or {}:
+            if name not in joint_names:
+                _fail(f"robot URDF: {path}: {flag} names an unknown joint '{name}', the URDF has {joint_names}")
+    movable = [j.get("name") for j in root.findall("joint") if j.get("type") in ("revolute", "continuous", "prismatic")
+               and j.get("name") not in (fixed_joints or {})]
+    if not movable:
+        _fail(f"{where}: the URDF has no movable (revolute, continuous or prismatic) joint"
+              + (" left after --fixed-joint" if fixed_joints else "") + ": there is no joint motion to plan "
+              "(tgo plans the joints of a fixed-base chain; a free-flying or wheeled base is not planned)")
     if end_effector is None:
-        end_effector = _deepest_leaf(children, roots[0])
+        moved, todo = set(), [j.find("child").get("link") for j in root.findall("joint") if j.get("name") in movable]
+        while todo:
+            moved.add(todo[-1])
+            todo += children.get(todo.pop(), [])
+        end_effector = _deepest_leaf(children, roots[0], moved)
     elif end_effector not in links:
         _fail(f"robot URDF: {path}: end-effector link '{end_effector}' is not in the URDF (links: {links})")
     bodies = "auto" if body_spheres is None else body_spheres
-    if bodies != "auto":
+    if bodies == "none" or (bodies == "auto" and not root.findall("link/collision")):
+        bodies = None  # the end effector alone is checked
+    elif bodies != "auto":
         bodies = _existing(bodies, "body spheres")
-    elif not root.findall("link/collision"):
-        bodies = None  # no collision shapes: the end effector alone is checked
     try:
         return Robot.from_urdf(path, end_effector, bodies, task_axes=task_axes or (0, 1, 2),
-                               fixed_joints=fixed_joints or None)
+                               fixed_joints=fixed_joints or None, package_dirs=list(package_dirs),
+                               limits=joint_limits or None)
     except (ValueError, KeyError, IndexError, AttributeError, TypeError) as exc:
         _fail(f"robot URDF: {path}: {exc}")
+
+
+def _read_bytes(path: Path, what: str) -> bytes:
+    if not path.exists():
+        _fail(f"{what}: file not found: {path}")
+    if not path.is_file():
+        _fail(f"{what}: not a file: {path}")
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        _fail(f"{what}: {path}: cannot read it ({exc.strerror})")
+
+
+def require_joint_limits(robot: Robot) -> None:
+    """InputError when a joint of ``robot`` has no limits (planning keeps every joint within its
+    limits); the message says how to give them."""
+    try:
+        robot.check_limits()
+    except ValueError as exc:
+        _fail(str(exc))
 
 
 def _existing(path, what: str) -> Path:
@@ -636,6 +677,37 @@ def load_obstacles(
     else:
         scene = Scene.merge(parts)
     return ObstacleSet(scene, labels, clouds, warnings)
+
+
+# A scene whose nearest obstacle lies farther than this many reaches of the robot from its base
+# cannot touch the robot: taken as a unit mistake unless the user gave --units.
+UNIT_CHECK_REACHES = 2.0
+
+
+def check_obstacle_units(robot: Robot, obstacles: ObstacleSet, point_clouds: Sequence[str | Path] = (),
+                         primitives: Sequence[str | Path] = ()) -> None:
+    """InputError when obstacles were given but none lies within ``UNIT_CHECK_REACHES`` times
+    the robot's reach (:meth:`tgo.Robot.reach`) of its base: such a scene cannot touch the robot,
+    which is the mark of coordinates in millimetres or centimetres read as metres. The message
+    names the likely unit and the flag or key that fixes it (the CLI skips this check when
+    ``--units`` is given explicitly)."""
+    if not any(obstacles.count.values()):
+        return
+    base = robot._tree.origins[0, :3, 3].to(torch.float64)[list(robot.task_axes)]
+    d, _ = obstacles.scene.to(dtype=torch.float64).signed_distance(base.reshape(1, 1, -1))
+    nearest, reach = float(d.min()), robot.reach()
+    if nearest <= UNIT_CHECK_REACHES * reach:
+        return
+    ratio = nearest / reach
+    unit = "millimetres" if ratio >= 100 else "centimetres" if ratio >= 10 else None
+    sources = [f"point cloud{'s' if len(point_clouds) > 1 else ''} {', '.join(str(p) for p in point_clouds)}"] if point_clouds else []
+    sources += [f"obstacle file{'s' if len(primitives) > 1 else ''} {', '.join(str(p) for p in primitives)}"] if primitives else []
+    guess = (f"the coordinates look like {unit} read as metres: pass --units {'mm' if unit == 'millimetres' else 'cm'} "
+             f"for a point cloud, or write 'units: {'mm' if unit == 'millimetres' else 'cm'}' in an obstacle YAML"
+             if unit else "the obstacles may be given in another frame than the robot's base")
+    _fail(f"obstacles: the nearest obstacle ({' and '.join(sources)}) is {nearest:.4g} m from the base of robot "
+          f"'{robot.name}', more than {UNIT_CHECK_REACHES:g}x its reach ({reach:.3g} m), so none can touch the robot; "
+          f"{guess}; pass --units m to plan with them as they are")
 
 
 # ====================================================================== collisions

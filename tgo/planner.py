@@ -420,6 +420,7 @@ class Planner:
     built-in ones (:data:`TERM_NAMES`) with their own ``weight``; their names must be distinct."""
 
     def __init__(self, robot: Robot, config: PlannerConfig | None = None, terms: Sequence[CostTerm] = ()):
+        robot.check_limits()  # plans stay within the joint limits: every joint needs them
         self.robot = robot
         self.config = config or PlannerConfig()
         self.extra_terms = list(terms)

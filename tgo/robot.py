@@ -328,7 +328,8 @@ def planning_urdf(urdf: str | bytes) -> tuple[str, list[str]]:
     """The URDF reduced to what planning reads, as text without an XML declaration, and notes
     on what was changed. Accepts text or bytes with any encoding declaration. A ``floating`` or
     ``planar`` joint from the root link is made fixed (the robot is planned with its base fixed
-    where the URDF puts it); one deeper in the tree is an error."""
+    where the URDF puts it); one deeper in the tree is an error. A ``<mimic>`` tag that names a
+    joint the URDF does not have is dropped (the joint becomes a DOF of its own)."""
     root = _parse_urdf(urdf)
     if root.tag != "robot":
         raise ValueError(f"robot: expected a URDF <robot> root element, got <{root.tag}>")
@@ -341,6 +342,13 @@ def planning_urdf(urdf: str | bytes) -> tuple[str, list[str]]:
             if e.tag not in _LINK_KEEP:
                 link.remove(e)
     joints = root.findall("joint")
+    names = {j.get("name") for j in joints}
+    for j in joints:
+        m = j.find("mimic")
+        if m is not None and m.get("joint") not in names:
+            j.remove(m)
+            notes.append(f"joint '{j.get('name')}': its <mimic> names a joint '{m.get('joint')}' the URDF does not have; "
+                         "it is planned as a joint of its own")
     children = {j.find("child").get("link") for j in joints if j.find("child") is not None}
     roots = [l.get("name") for l in root.findall("link") if l.get("name") not in children]
     for j in joints:
@@ -991,6 +999,39 @@ class Robot:
         """Joint limits (D,), (D,) on ``like``'s device and dtype."""
         c = self._consts(like)
         return c["lower"], c["upper"]
+
+    def reach(self) -> float:
+        """An upper bound (m) of the distance from the root link's origin (the base) to any point
+        of the robot: along the tree, the lengths of the joint origins' offsets, plus the travel
+        of prismatic joints (their largest finite limit), plus the farthest body sphere's (or the
+        end effector's) offset and radius on its link."""
+        tree = self._tree
+        travel = np.zeros(tree.num_frames)
+        lo, hi = self.lower.numpy(), self.upper.numpy()
+        for m, f in enumerate(tree.motion_frame_idx.tolist()):
+            if not bool(tree.motion_revolute[m]):
+                j = int(tree.motion_joint[m])
+                ends = [abs(v) for v in (lo[j], hi[j]) if math.isfinite(v)]
+                travel[f] = abs(float(tree.motion_scale[m])) * max(ends, default=0.0) + abs(float(tree.motion_offset[m]))
+        out = np.zeros(tree.num_frames)
+        steps = np.linalg.norm(tree.origins[:, :3, 3].numpy(), axis=1)
+        for f in range(1, tree.num_frames):  # parents come before children
+            out[f] = out[int(tree.parents[f])] + steps[f] + travel[f]
+        frames = self._point_frame_idx.numpy()
+        extent = np.linalg.norm(self._point_offsets.numpy(), axis=1) + np.concatenate([[0.0], self.body.radii])
+        return float((out[frames] + extent).max())
+
+    def check_limits(self) -> None:
+        """ValueError naming the joints whose URDF gives no limits (``unlimited_joints``):
+        planning keeps every joint within its limits, so it needs them."""
+        if self.unlimited_joints:
+            names = self.unlimited_joints
+            raise ValueError(
+                f"robot '{self.name}': joint{'s' if len(names) > 1 else ''} {', '.join(repr(n) for n in names)} "
+                f"{'have' if len(names) > 1 else 'has'} no <limit lower=... upper=...> in the URDF and planning keeps "
+                f"every joint within its limits: pass them with --joint-limit {names[0]}=LOWER,UPPER (rad or m; "
+                "tgo.Robot.from_urdf(..., limits={joint: (lower, upper)})), freeze the joint with --fixed-joint "
+                f"{names[0]}=VALUE, or add the limits to the URDF (type 'continuous' for an unlimited revolute joint)")
 
     def radii(self, like: Tensor) -> Tensor:
         """Body-sphere radii (U,) on ``like``'s device and dtype."""

@@ -1,0 +1,11 @@
+<?xml version="1.0"?>
+<!-- the two-link arm with a COLLADA (.dae) collision mesh: it loads (2 joints) -->
+<robot name="urdf_dae_mesh">
+  <link name="base"/>
+  <link name="l1"><collision><origin xyz="0.2 0 0"/><geometry><mesh filename="mesh_box.dae" scale="0.1 0.1 0.1"/></geometry></collision></link>
+  <link name="l2"><collision><origin xyz="0.2 0 0"/><geometry><sphere radius="0.05"/></geometry></collision></link>
+  <link name="tip"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.4 0 0"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="jt" type="fixed"><parent link="l2"/><child link="tip"/><origin xyz="0.4 0 0"/></joint>
+</robot>
