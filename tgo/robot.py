@@ -800,7 +800,8 @@ class Robot:
         self.static_links = tuple(l for l in self.link_names if not bool(moving[chain.frame_to_idx[l]]))
         keep = np.array([bool(moving[chain.frame_to_idx[l]]) for l in body.links], dtype=bool)
         if body.links and not keep.any():
-            raise ValueError(f"robot '{name}': every body sphere is on a link that cannot move ({sorted(set(body.links))})")
+            raise ValueError(f"robot '{name}': every body sphere is on a link that cannot move ({sorted(set(body.links))}), "
+                             "so none would react to an obstacle: give spheres on the moving links with --body-spheres FILE")
         if not keep.all():
             body = body.subset(keep)
         task_axes = tuple(int(a) for a in task_axes)

@@ -1,0 +1,162 @@
+"""URDFs of real robots: every URDF that example-robot-data ships, encodings and bytes, package://
+paths, floating bases, joints without limits, and memory bounds for any mesh."""
+
+from __future__ import annotations
+
+import contextlib
+import glob
+import io
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import tgo
+from tgo import cli
+from tgo.robot import MESH_MAX_VOXELS, find_example_robot_data, mesh_spheres, package_roots, planning_urdf
+
+CORPUS = Path(__file__).parent / "corpus"
+ROBOTS = find_example_robot_data() / "robots"
+URDFS = sorted(glob.glob(str(ROBOTS / "**" / "*.urdf"), recursive=True))
+# The URDFs that tgo cannot plan for, and the reason it gives for each.
+REFUSED = {
+    "ur_description/urdf/ur3.urdf": "it is a xacro file or wrapper",  # an empty <robot> (macros only)
+    "iris_description/robots/iris_simple.urdf": "the URDF has no movable",  # a drone body, fixed joints only
+    "hector_description/robots/quadrotor_base.urdf": "the URDF has no movable",  # one link, no joint
+}
+CALL_LIMIT_S = 30.0
+MEMORY_LIMIT_MB = 2048.0
+
+
+def _info(argv):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli.main([str(a) for a in argv])
+    return code, out.getvalue(), err.getvalue()
+
+
+def test_every_example_robot_data_urdf_loads_or_gets_a_reason():
+    """``tgo info`` on each of the 69 URDFs: exit 0 with the robot summary, or exit 2 with one
+    line that says why (never 3); each call within 30 s; the process's peak memory under 2 GB."""
+    assert len(URDFS) == 69
+    loaded, refused = [], {}
+    for path in URDFS:
+        name = str(Path(path).relative_to(ROBOTS))
+        t = time.perf_counter()
+        code, out, err = _info(["info", path, "--json"])
+        elapsed = time.perf_counter() - t
+        assert elapsed < CALL_LIMIT_S, (name, elapsed)
+        assert code in (cli.EXIT_OK, cli.EXIT_INPUT), (name, code, err)
+        if code == cli.EXIT_OK:
+            summary = json.loads(out)
+            assert summary["kind"] == "robot URDF" and summary["dof"] >= 1, name
+            assert len(summary["joints"]) == summary["dof"] == len(summary["lower"]) == len(summary["upper"])
+            assert summary["default_end_effector"] in summary["links"] and summary["reach_m"] > 0
+            loaded.append(name)
+        else:
+            assert len(err.strip().splitlines()) == 1 and "error:" in err and "Traceback" not in err, (name, err)
+            refused[name] = err
+    assert len(loaded) >= 60, sorted(refused)
+    assert sorted(refused) == sorted(REFUSED), sorted(refused)
+    for name, reason in REFUSED.items():
+        assert reason in refused[name], refused[name]
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
+    assert peak_mb < MEMORY_LIMIT_MB, peak_mb
+
+
+@pytest.mark.parametrize("name", ["ur_description/urdf/ur5_robot.urdf", "talos_data/robots/talos_full_v2.urdf",
+                                  "panda_description/urdf/panda.urdf"])
+def test_tgo_info_console_script_time_and_memory(name):
+    """Three of them through the console script: an encoding declaration with .dae meshes, a
+    ``package:///`` path, mimic fingers; each child within 30 s and 2 GB (its peak RSS)."""
+    t = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "tgo.cli", "info", str(ROBOTS / name)], capture_output=True, text=True,
+                       timeout=120)
+    elapsed = time.perf_counter() - t
+    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024  # the largest child so far
+    assert r.returncode == 0, r.stderr
+    assert "kind: robot URDF" in r.stdout
+    assert elapsed < CALL_LIMIT_S and peak_mb < MEMORY_LIMIT_MB, (elapsed, peak_mb)
+
+
+def test_mimic_fingers_follow_their_leader():
+    code, out, _ = _info(["info", ROBOTS / "panda_description/urdf/panda.urdf", "--json"])
+    summary = json.loads(out)
+    assert code == 0 and summary["dof"] == 8 and "panda_finger_joint2" not in summary["joints"]
+    assert summary["mimic_links"] == {"panda_rightfinger": "follows joint 'panda_finger_joint1'"}
+
+
+def test_encodings_and_bytes(tmp_path):
+    text = (CORPUS / "two_link.urdf").read_text()
+    body = tgo.BodySpheres(("tip",), np.zeros((1, 3)), np.zeros(1))
+    q = torch.tensor([0.3, -0.4], dtype=torch.float64)
+    ref = tgo.Robot(text, "tip", body).end_effector(q)[0]
+    latin = text.replace('<?xml version="1.0"?>', '<?xml version="1.0" encoding="ISO-8859-1"?>').replace("valid", "v\xe1lid")
+    for urdf in (text.encode(), latin.encode("latin-1"), text.replace('version="1.0"', 'version="1.0" encoding="utf-8"'),
+                 "\n  " + text):
+        x = tgo.Robot(urdf, "tip", body).end_effector(q)[0]
+        assert torch.equal(x, ref)
+    path = tmp_path / "latin.urdf"
+    path.write_bytes(latin.encode("latin-1"))
+    assert tgo.Robot.from_urdf(path, "tip").dof == 2
+    cleaned, notes = planning_urdf((CORPUS / "urdf_unneeded_elements.urdf").read_bytes())
+    assert notes == [] and "<?xml" not in cleaned
+    assert not any(tag in cleaned for tag in ("transmission", "texture", "gazebo", "visual", "inertial", "material"))
+
+
+def test_floating_base_is_fixed_and_said_so():
+    code, out, _ = _info(["info", CORPUS / "urdf_floating_base.urdf", "--json"])
+    summary = json.loads(out)
+    assert code == 0 and summary["dof"] == 2 and summary["joints"] == ["j1", "j2"]
+    assert "floating joint 'root_joint' from the root link 'world' treated as fixed" in summary["notes"][0]
+    assert "fixed in the world" in summary["base"]
+
+
+def test_joint_without_limits_is_an_error_only_for_planning(tmp_path, capsys):
+    code, out, _ = _info(["info", CORPUS / "urdf_nolimit.urdf", "--json"])
+    summary = json.loads(out)
+    assert code == 0 and summary["joints_without_limits"] == ["j1"] and summary["lower"][0] is None
+    robot = tgo.Robot.from_urdf(CORPUS / "urdf_nolimit.urdf", "tip")
+    with pytest.raises(ValueError, match=r"joint 'j1' has no <limit .*--joint-limit j1=LOWER,UPPER"):
+        tgo.Planner(robot)
+    limited = tgo.Robot.from_urdf(CORPUS / "urdf_nolimit.urdf", "tip", limits={"j1": (-1.0, 1.5)})
+    assert limited.lower.tolist() == [-1.0, -3.0] and limited.upper.tolist() == [1.5, 3.0]
+    tgo.Planner(limited)
+    demos = [np.stack([np.linspace(-0.5, 0.5, 30) + 0.05 * k, np.linspace(0.3, 1.2, 30)], 1) for k in range(3)]
+    tgo.Demonstrations(demos).save(tmp_path / "demos.npz")
+    out_dir = tmp_path / "run"
+    code = cli.main(["plan", "--quiet", "--robot", str(CORPUS / "urdf_nolimit.urdf"), "--joint-limit", "j1=-1,1.5",
+                     "--demos", str(tmp_path / "demos.npz"), "--iterations", "3", "--out", str(out_dir)])
+    assert code in (cli.EXIT_OK, cli.EXIT_COLLISION), capsys.readouterr().err
+    assert json.loads((out_dir / "metrics.json").read_text())["robot"]["dof"] == 2
+
+
+def test_package_roots(tmp_path, monkeypatch):
+    pkg = tmp_path / "ws" / "my_robot"
+    (pkg / "meshes").mkdir(parents=True)
+    monkeypatch.setenv("ROS_PACKAGE_PATH", str(tmp_path / "ws"))
+    assert pkg in package_roots("my_robot")
+    other = tmp_path / "other"
+    assert package_roots("x", package_dirs=[other])[0] == other / "x"
+    assert package_roots("other", package_dirs=[other])[0] == other  # the package folder itself
+    # example-robot-data's share folder, also for package:///name/... (an empty host)
+    assert any((r / "robots").is_dir() for r in package_roots("example-robot-data"))
+
+
+def test_mesh_voxels_are_bounded_and_cover_the_mesh():
+    """A 2 km box (millimetres read as metres) at the default 2 cm pitch would need ~10^14
+    voxels; the grid is capped, and every surface sample still lies in a sphere."""
+    import trimesh
+
+    mesh = trimesh.load(str(CORPUS / "mesh_huge_box.stl"), force="mesh")
+    centres, radii = mesh_spheres(mesh, 0.02)
+    assert 0 < len(radii) <= MESH_MAX_VOXELS
+    samples, _ = trimesh.sample.sample_surface(mesh, 300, seed=0)
+    gap = np.min(np.linalg.norm(samples[:, None] - centres[None], axis=-1) - radii[None], axis=1)
+    assert gap.max() <= 1e-9
