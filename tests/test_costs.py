@@ -5,7 +5,7 @@ import torch
 
 import tgo
 from tgo.costs import local_collision_cost
-from common import BATCH_SIZES, generator, smooth_trajectory
+from common import BATCH_SIZES, MIXED_URDF, generator, smooth_trajectory
 
 
 @pytest.fixture(scope="module")
@@ -143,21 +143,6 @@ def test_manipulability_value_closed_form(robot):
 # --------------------------------------------------------------------------------------------
 # exact gradients of the discretized costs (GradientSource.EXACT) and the analytic
 # manipulability gradient, against autograd
-
-MIXED_URDF = """<robot name="mixed">
-  <link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="l4"/><link name="tool"/>
-  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1" rpy="0 0 0"/>
-    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
-  <joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/><origin xyz="0.2 0 0" rpy="0.3 0 0"/>
-    <axis xyz="1 0 0"/><limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
-  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/><origin xyz="0 0.3 0" rpy="0 0.4 0"/>
-    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
-  <joint name="j4" type="prismatic"><parent link="l3"/><child link="l4"/><origin xyz="0 0 0.25" rpy="0 0 0.2"/>
-    <axis xyz="0 0.6 0.8"/><limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
-  <joint name="j5" type="revolute"><parent link="l4"/><child link="tool"/><origin xyz="0.1 0 0.2" rpy="0.1 0.2 0.3"/>
-    <axis xyz="1 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
-</robot>"""
-
 
 def random_trajectory(robot, B, N, seed=0):
     g = torch.Generator().manual_seed(seed)

@@ -9,7 +9,7 @@ import torch
 
 import pytorch_kinematics as pk
 import tgo
-from common import BATCH_SIZES, generator
+from common import BATCH_SIZES, MIXED_URDF, generator
 
 FD_STEP = 1e-6
 PLANAR3_URDF = Path(tgo.__file__).parent / "robots" / "planar3.urdf"
@@ -95,20 +95,10 @@ def test_matches_pytorch_kinematics_serial_jacobian(robot):
     assert (J - J_pk).abs().max() <= 1e-6
 
 
-MIMIC_URDF = """<robot name="mimic">
-  <link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="l4"/><link name="tool"/>
-  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1" rpy="0 0 0"/>
-    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
-  <joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/><origin xyz="0.2 0 0" rpy="0.3 0 0"/>
-    <axis xyz="1 0 0"/><limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
-  <joint name="j3" type="revolute"><mimic joint="j1" multiplier="-0.7" offset="0.1"/><parent link="l2"/>
-    <child link="l3"/><origin xyz="0 0.3 0" rpy="0 0.4 0"/><axis xyz="0 1 0"/>
-    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
-  <joint name="j4" type="prismatic"><mimic joint="j2" multiplier="1.3"/><parent link="l3"/><child link="l4"/>
-    <origin xyz="0 0 0.25" rpy="0 0 0.2"/><axis xyz="0 0.6 0.8"/><limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
-  <joint name="j5" type="revolute"><parent link="l4"/><child link="tool"/><origin xyz="0.1 0 0.2" rpy="0.1 0.2 0.3"/>
-    <axis xyz="1 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
-</robot>"""
+# the mixed arm with j3 following j1 and the prismatic j4 following j2: 3 DOFs (j1, j2, j5)
+MIMIC_URDF = MIXED_URDF.replace(
+    '<joint name="j3" type="revolute">', '<joint name="j3" type="revolute"><mimic joint="j1" multiplier="-0.7" offset="0.1"/>'
+).replace('<joint name="j4" type="prismatic">', '<joint name="j4" type="prismatic"><mimic joint="j2" multiplier="1.3"/>')
 
 
 def test_mimic_joints_are_one_dof_with_exact_jacobians(tmp_path):

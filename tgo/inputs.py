@@ -87,17 +87,22 @@ def _fail(message: str) -> None:
     raise InputError(message)
 
 
-def _read_text(path: Path, what: str) -> str:
+def _read_bytes(path: Path, what: str) -> bytes:
     if not path.exists():
         _fail(f"{what}: file not found: {path}")
     if not path.is_file():
         _fail(f"{what}: not a file: {path}")
     try:
-        return path.read_text()
-    except UnicodeDecodeError:
-        _fail(f"{what}: {path}: not a text file (cannot decode it as UTF-8)")
+        return path.read_bytes()
     except OSError as exc:
         _fail(f"{what}: {path}: cannot read it ({exc.strerror})")
+
+
+def _read_text(path: Path, what: str) -> str:
+    try:
+        return _read_bytes(path, what).decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")
+    except UnicodeDecodeError:
+        _fail(f"{what}: {path}: not a text file (cannot decode it as UTF-8)")
 
 
 def _yaml(path: Path, what: str) -> Any:
@@ -245,17 +250,6 @@ def load_robot(
                                limits=joint_limits or None)
     except (ValueError, KeyError, IndexError, AttributeError, TypeError) as exc:
         _fail(f"robot URDF: {path}: {exc}")
-
-
-def _read_bytes(path: Path, what: str) -> bytes:
-    if not path.exists():
-        _fail(f"{what}: file not found: {path}")
-    if not path.is_file():
-        _fail(f"{what}: not a file: {path}")
-    try:
-        return path.read_bytes()
-    except OSError as exc:
-        _fail(f"{what}: {path}: cannot read it ({exc.strerror})")
 
 
 def require_joint_limits(robot: Robot) -> None:
