@@ -160,3 +160,16 @@ def test_mesh_voxels_are_bounded_and_cover_the_mesh():
     samples, _ = trimesh.sample.sample_surface(mesh, 300, seed=0)
     gap = np.min(np.linalg.norm(samples[:, None] - centres[None], axis=-1) - radii[None], axis=1)
     assert gap.max() <= 1e-9
+
+
+@pytest.mark.slow
+def test_body_spheres_of_a_fine_mesh_stay_within_memory():
+    """``body_points="auto"`` (what ``tgo plan`` builds) on the URDF with the finest collision
+    mesh of example-robot-data (a 48k-triangle COLLADA base): a child process under 2 GB."""
+    path = ROBOTS / "borinot_description/urdf/borinot_flying_arm_2.urdf"
+    code = ("import resource, sys; from tgo import inputs; r = inputs.load_robot(sys.argv[1]); "
+            "print(r.num_body_points, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)")
+    r = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    spheres, peak_mb = map(int, r.stdout.split())
+    assert spheres > 100 and peak_mb < MEMORY_LIMIT_MB, (spheres, peak_mb)

@@ -65,6 +65,7 @@ BUILTIN_ROBOTS = ("planar3", "panda")
 # Cells of the voxel grid over one collision mesh's bounding box, at most (the pitch grows for a
 # larger mesh): bounds the memory and time of ``body_points="auto"`` whatever the mesh.
 MESH_MAX_VOXELS = 8192
+MESH_QUERY_BLOCK = 256  # grid cells per nearest-surface query
 
 # The Franka Panda of example-robot-data (BSD-3): only the 7 arm joints are degrees of freedom;
 # the two finger joints (prismatic, the second a mimic of the first) are fixed at
@@ -504,7 +505,12 @@ def _cover_shape(sh: CollisionShape, spacing, box_cells, mesh_pitch, base_dir, p
         import trimesh
 
         path = _resolve_mesh(sh.params["filename"], base_dir, package_dirs)
-        mesh = trimesh.load(str(path), force="mesh")
+        try:
+            mesh = trimesh.load(str(path), force="mesh")
+        except Exception as exc:  # trimesh and its format readers raise many kinds
+            raise ValueError(f"robot: link '{sh.link}': cannot read collision mesh {path} ({type(exc).__name__}: {exc})") from None
+        if not hasattr(mesh, "vertices") or len(mesh.vertices) == 0:
+            raise ValueError(f"robot: link '{sh.link}': collision mesh {path} holds no triangles")
         mesh.apply_transform(np.diag([*sh.params["scale"], 1.0]))  # URDF scale, per axis
         local, radii = mesh_spheres(mesh, mesh_pitch)
     else:  # pragma: no cover - collision_shapes rejects others
@@ -531,7 +537,10 @@ def mesh_spheres(mesh, pitch: float, max_voxels: int = MESH_MAX_VOXELS) -> tuple
     half = pitch * math.sqrt(3.0) / 2
     axes = [np.arange(a - pitch / 2, b + pitch, pitch) for a, b in zip(lo, hi)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    _, dist, _ = trimesh.proximity.closest_point(mesh, grid)
+    # nearest surface points a block of cells at a time: trimesh's query holds every
+    # (cell, candidate triangle) pair at once, gigabytes for a fine mesh
+    dist = np.concatenate([trimesh.proximity.closest_point(mesh, grid[i : i + MESH_QUERY_BLOCK])[1]
+                           for i in range(0, len(grid), MESH_QUERY_BLOCK)])
     keep = dist <= half
     if mesh.is_watertight:
         keep |= mesh.contains(grid)
@@ -758,15 +767,19 @@ class KinematicState:
 class Robot:
     """A kinematic chain from a URDF with an end effector and body spheres.
 
-    Use :meth:`builtin` or :meth:`from_urdf`. Joint values follow
-    ``joint_names`` (the URDF's movable joints in pytorch-kinematics order).
-    Positions live in ``task_dim`` = P coordinates (``task_axes`` of the world frame):
-    2 for the planar arm, 3 for spatial arms.
+    Use :meth:`builtin` or :meth:`from_urdf`; the URDF may also be given as text or bytes in
+    any encoding (:func:`planning_urdf`). Joint values follow ``joint_names`` (the URDF's
+    movable joints in pytorch-kinematics order, without mimic joints, which follow their
+    leader). Positions live in ``task_dim`` = P coordinates (``task_axes`` of the world frame):
+    2 for the planar arm, 3 for spatial arms. The root link stays fixed in the world (a floating
+    base is fixed; ``notes`` says so). ``unlimited_joints`` names the joints whose URDF gives no
+    limits (NaN in ``lower``/``upper``): a :class:`tgo.Planner` refuses the robot until they
+    are given.
     """
 
     def __init__(
         self,
-        urdf: str,
+        urdf: str | bytes,
         end_effector: str,
         body: BodySpheres,
         task_axes: Sequence[int] = (0, 1, 2),
