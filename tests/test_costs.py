@@ -5,7 +5,7 @@ import torch
 
 import tgo
 from tgo.costs import local_collision_cost
-from common import BATCH_SIZES, generator, smooth_trajectory
+from common import BATCH_SIZES, MIXED_URDF, generator, smooth_trajectory
 
 
 @pytest.fixture(scope="module")
@@ -144,21 +144,6 @@ def test_manipulability_value_closed_form(robot):
 # exact gradients of the discretized costs (GradientSource.EXACT) and the analytic
 # manipulability gradient, against autograd
 
-MIXED_URDF = """<robot name="mixed">
-  <link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="l4"/><link name="tool"/>
-  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1" rpy="0 0 0"/>
-    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
-  <joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/><origin xyz="0.2 0 0" rpy="0.3 0 0"/>
-    <axis xyz="1 0 0"/><limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
-  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/><origin xyz="0 0.3 0" rpy="0 0.4 0"/>
-    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
-  <joint name="j4" type="prismatic"><parent link="l3"/><child link="l4"/><origin xyz="0 0 0.25" rpy="0 0 0.2"/>
-    <axis xyz="0 0.6 0.8"/><limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
-  <joint name="j5" type="revolute"><parent link="l4"/><child link="tool"/><origin xyz="0.1 0 0.2" rpy="0.1 0.2 0.3"/>
-    <axis xyz="1 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
-</robot>"""
-
-
 def random_trajectory(robot, B, N, seed=0):
     g = torch.Generator().manual_seed(seed)
     lo, hi = robot.lower, robot.upper
@@ -173,15 +158,19 @@ def random_trajectory(robot, B, N, seed=0):
 def robots(tmp_path_factory):
     path = tmp_path_factory.mktemp("urdf") / "mixed.urdf"
     path.write_text(MIXED_URDF)
+    mimic = path.with_name("mimic.urdf")  # the revolute j3 follows j1: 4 DOFs
+    mimic.write_text(MIXED_URDF.replace('<joint name="j3" type="revolute">', '<joint name="j3" type="revolute">'
+                                        '<mimic joint="j1" multiplier="-0.7" offset="0.1"/>'))
     spheres = [{"link": l, "offset": [0.05, 0.0, 0.0], "radius": 0.02} for l in ("l1", "l2", "l3", "l4", "tool")]
     return {
         "planar3": tgo.Robot.builtin("planar3"),
         "panda": tgo.Robot.builtin("panda"),
         "mixed": tgo.Robot.from_urdf(path, "tool", spheres),
+        "mimic": tgo.Robot.from_urdf(mimic, "tool", spheres),
     }
 
 
-@pytest.mark.parametrize("name", ["planar3", "panda", "mixed"])
+@pytest.mark.parametrize("name", ["planar3", "panda", "mixed", "mimic"])
 @pytest.mark.parametrize("subsamples", [1, 3])
 def test_exact_obstacle_gradient_equals_autograd(robots, name, subsamples):
     """The exact gradient of the discretized obstacle cost equals autograd to round-off, also
@@ -210,7 +199,7 @@ def test_exact_obstacle_gradient_converges_to_the_functional_gradient(robot):
     assert diffs[0] > diffs[1] > diffs[2], diffs
 
 
-@pytest.mark.parametrize("name", ["planar3", "panda", "mixed"])
+@pytest.mark.parametrize("name", ["planar3", "panda", "mixed", "mimic"])
 def test_manipulability_analytic_gradient_equals_autograd(robots, name):
     """d√det(JJᵀ)/dq from the closed form (no autograd) against autograd of a second FK pass,
     on revolute and prismatic joints; and the projected cost gradients agree."""
