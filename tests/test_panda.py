@@ -133,8 +133,9 @@ def test_boxes_cylinders_and_spheres_of_any_urdf_are_covered(tmp_path):
         assert _uncovered(_sample_shape(sh, 4000, rng), spheres, sh.link) <= 1e-9, sh.kind
     path = tmp_path / "b.urdf"
     path.write_text(BOX_URDF)
-    robot = tgo.Robot.from_urdf(path, "ee", body_points="auto")
-    assert robot.num_body_points == len(spheres.links) and set(robot.body.links) == {"arm"}
+    robot = tgo.Robot.from_urdf(path, "ee", body_points="auto")  # the box's link gets fitted spheres
+    fitted = BodySpheres.from_urdf(BOX_URDF, fit="auto")
+    assert robot.num_body_points == len(fitted.links) < len(spheres.links) and set(robot.body.links) == {"arm"}
 
 
 def test_mesh_collision_shapes_are_covered_through_trimesh():

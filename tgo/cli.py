@@ -77,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="collision spheres: 'auto' (from the URDF's <collision> shapes) or a YAML file")
     g.add_argument("--fixed-joint", action="append", type=_joint_value, default=[], metavar="JOINT=VALUE",
                    help="URDF: freeze a joint at a value (repeatable), e.g. gripper fingers")
+    _sphere_arguments(g)
     g.add_argument("--task-axes", type=int, nargs="+", help="URDF: world axes of the task space (planar robot: 0 1)")
     g = p.add_argument_group("demonstrations")
     g.add_argument("--demos", required=True, nargs="+",
@@ -120,12 +121,51 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
     p.set_defaults(func=cmd_plan)
 
+    sp = sub.add_parser("spheres", help="fit body spheres to a URDF's collision geometry and write them as YAML and .rrd",
+                        description="Fit compact body spheres to a URDF's collision meshes (and boxes; every shape with "
+                                    "--sphere-fit all). Writes --out (the YAML that tgo plan --body-spheres reads) and, "
+                                    "beside it, an .rrd of the spheres over the collision meshes.")
+    sp.add_argument("urdf", help="a URDF file")
+    sp.add_argument("--out", required=True, help="YAML file to write (the .rrd gets the same name with .rrd)")
+    sp.add_argument("--fixed-joint", action="append", type=_joint_value, default=[], metavar="JOINT=VALUE",
+                    help="freeze a joint at a value (repeatable), e.g. gripper fingers")
+    _sphere_arguments(sp)
+    sp.add_argument("--json", action="store_true", help="print the fit's figures as JSON")
+    sp.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
+    sp.set_defaults(func=cmd_spheres)
+
     q = sub.add_parser("info", help="summarize a demonstrations, scene, trajectory, URDF or .rrd file")
     q.add_argument("file", help="a .npz, .csv, .yaml, point cloud, .urdf or .rrd file")
     q.add_argument("--json", action="store_true", help="print the summary as JSON")
     q.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
     q.set_defaults(func=cmd_info)
     return parser
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return v
+
+
+def _sphere_arguments(group) -> None:
+    from .spheres import DEFAULT_SPHERE_BUDGET
+
+    group.add_argument("--sphere-budget", type=_positive_int, metavar="N",
+                       help=f"URDF: at most N body spheres fitted to the collision meshes, shared among the links "
+                            f"(default {DEFAULT_SPHERE_BUDGET})")
+    group.add_argument("--sphere-fit", choices=("auto", "all", "none"), default=None,
+                       help="URDF: links that get fitted spheres: auto (default: links with a mesh or box), all "
+                            "(primitives too), none (meshes voxelized, boxes gridded)")
+
+
+def _sphere_options(args) -> dict | None:
+    out = {k: v for k, v in (("budget", args.sphere_budget), ("fit", args.sphere_fit)) if v is not None}
+    return out or None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -268,7 +308,8 @@ def cmd_plan(args) -> int:
         raise InputError(f"--out: cannot write into {existing} (permission denied)")
 
     # ---------------------------------------------------------------- inputs (all checked before any output)
-    robot = inputs.load_robot(args.robot, args.ee_link, args.body_spheres, dict(args.fixed_joint) or None, args.task_axes)
+    robot = inputs.load_robot(args.robot, args.ee_link, args.body_spheres, dict(args.fixed_joint) or None, args.task_axes,
+                              _sphere_options(args))
     _log(args, f"robot '{robot.name}': {robot.dof} joints, {robot.num_body_points} body spheres, end effector "
                f"'{robot.end_effector_link}'")
     demos = inputs.load_demonstrations(args.demos, robot)
@@ -475,6 +516,32 @@ def _write_outputs(folder: Path, robot, demos, aligned, cond, obstacles, result,
         rec.log_arm(name, robot.skeleton(result.trajectory[0]))
 
 
+# ====================================================================== spheres
+def cmd_spheres(args) -> int:
+    import torch
+
+    from . import inputs
+    from .spheres import link_geometry, record_fit
+
+    robot = inputs.load_robot(args.urdf, None, "auto", dict(args.fixed_joint) or None, None, _sphere_options(args))
+    if robot.sphere_fit is None:
+        raise inputs.InputError(f"body spheres: {args.urdf}: the URDF has no <collision> shapes to fit spheres to")
+    out = Path(args.out)
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        raise inputs.InputError(f"body spheres: --out {out}: expected a .yaml file")
+    robot.sphere_fit.write_yaml(out)
+    lo, hi = robot.limits(torch.zeros(1, dtype=torch.float64))
+    q = torch.zeros(robot.dof, dtype=torch.float64).clamp(lo, hi)
+    frames = {k: v.numpy() for k, v in robot.link_frames(q).items()}
+    record_fit(robot.sphere_fit, link_geometry(robot._urdf, base_dir=Path(args.urdf).parent), frames, out.with_suffix(".rrd"))
+    summary = {"file": str(out), "recording": str(out.with_suffix(".rrd")), **robot.sphere_fit.summary()}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        _print_summary(summary)
+    return EXIT_OK
+
+
 # ====================================================================== info
 def cmd_info(args) -> int:
     from .inputs import InputError
@@ -596,7 +663,8 @@ def _info_urdf(path: Path) -> dict:
     robot = load_robot(path)
     return {"file": str(path), "kind": "robot URDF", "name": robot.name, "dof": robot.dof, "joints": robot.joint_names,
             "lower": robot.lower.tolist(), "upper": robot.upper.tolist(), "links": robot.link_names,
-            "default_end_effector": robot.end_effector_link, "body_spheres": robot.num_body_points}
+            "default_end_effector": robot.end_effector_link, "body_spheres": robot.num_body_points,
+            **({"sphere_fit": robot.sphere_fit.summary()} if robot.sphere_fit is not None else {})}
 
 
 def _looks_like_demo_csv(path: Path) -> bool:

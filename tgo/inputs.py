@@ -129,17 +129,21 @@ def load_robot(
     body_spheres: str | Path | None = "auto",
     fixed_joints: dict[str, float] | None = None,
     task_axes: Sequence[int] | None = None,
+    sphere_options: dict | None = None,
 ) -> Robot:
     """A built-in robot name (``planar3``, ``panda``) or a URDF file.
 
     For a URDF, ``end_effector`` is a link name (default: the last link of the longest chain),
     ``body_spheres`` ``"auto"`` (spheres covering the ``<collision>`` shapes) or a YAML file (see
     :meth:`tgo.BodySpheres.load`), ``fixed_joints`` ``{joint: value}`` freezes joints (e.g. a
-    gripper's fingers) and ``task_axes`` picks the world axes of a planar robot (default x y z)."""
+    gripper's fingers), ``task_axes`` picks the world axes of a planar robot (default x y z) and
+    ``sphere_options`` (e.g. ``{"budget": 30}``, :class:`tgo.spheres.SphereFitConfig` fields) set
+    the fit of spheres to the collision meshes."""
     text = str(spec)
     if text in BUILTIN_ROBOTS:
-        if any(v is not None for v in (end_effector, task_axes)) or fixed_joints:
-            _fail(f"robot: options --ee-link, --task-axes and --fixed-joint apply to URDF files, not to the built-in '{text}'")
+        if any(v is not None for v in (end_effector, task_axes)) or fixed_joints or sphere_options:
+            _fail(f"robot: options --ee-link, --task-axes, --fixed-joint and --sphere-budget apply to URDF files, "
+                  f"not to the built-in '{text}'")
         try:
             if text == "panda" and body_spheres not in (None, "auto"):
                 return Robot.builtin("panda", body_points=_existing(body_spheres, "body spheres"))
@@ -221,7 +225,7 @@ def load_robot(
         bodies = None  # no collision shapes: the end effector alone is checked
     try:
         return Robot.from_urdf(path, end_effector, bodies, task_axes=task_axes or (0, 1, 2),
-                               fixed_joints=fixed_joints or None)
+                               fixed_joints=fixed_joints or None, sphere_options=sphere_options)
     except (ValueError, KeyError, IndexError, AttributeError, TypeError) as exc:
         _fail(f"robot URDF: {path}: {exc}")
 

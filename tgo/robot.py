@@ -166,6 +166,8 @@ class BodySpheres:
         base_dir: str | Path | None = None,
         package_dirs: Mapping[str, str | Path] | None = None,
         prune: bool = True,
+        fit: str = "none",
+        fit_options: Mapping | None = None,
     ) -> "BodySpheres":
         """Spheres covering every ``<collision>`` shape of a URDF (text), in link frames.
 
@@ -183,7 +185,17 @@ class BodySpheres:
 
         ``links`` restricts the result to those links. With ``prune``, spheres that lie inside
         another sphere of the same link are dropped. Links that cannot move are not dropped here
-        (:class:`Robot` does that)."""
+        (:class:`Robot` does that).
+
+        ``fit`` ``"auto"`` or ``"all"`` fits a compact set of spheres to the links with a mesh or
+        box (``"auto"``) or to every link (``"all"``) instead (:func:`tgo.spheres.fit_urdf`, with
+        ``fit_options`` as :class:`tgo.spheres.SphereFitConfig` fields, e.g. ``budget``)."""
+        if fit != "none":
+            from .spheres import SphereFitConfig, fit_urdf
+
+            cfg = SphereFitConfig.from_mapping({**dict(fit_options or {}), "fit": fit})
+            return fit_urdf(urdf, base_dir, package_dirs, cfg, links, spacing=spacing, box_cells=box_cells,
+                            mesh_pitch=mesh_pitch, prune=prune).body
         if not spacing > 0:
             raise ValueError(f"body points: expected spacing > 0, got {spacing}")
         shapes = collision_shapes(urdf)
@@ -629,6 +641,7 @@ class Robot:
     ):
         self.name = name
         self._urdf = urdf
+        self.sphere_fit = None  # the tgo.spheres.SphereFit that gave the body spheres, if any
         try:
             chain = pk.build_chain_from_urdf(urdf)
         except Exception as exc:  # the parser raises many kinds of errors
@@ -706,7 +719,7 @@ class Robot:
         cls,
         path: str | Path,
         end_effector: str,
-        body_points: Sequence[dict] | BodySpheres | str | Path | None = None,
+        body_points: Sequence[dict] | Mapping | BodySpheres | str | Path | None = None,
         task_axes: Sequence[int] = (0, 1, 2),
         ee_offset: Sequence[float] = (0.0, 0.0, 0.0),
         name: str | None = None,
@@ -716,7 +729,10 @@ class Robot:
         """Load a URDF file. ``body_points`` is a :class:`BodySpheres`, a list of entries for
         :meth:`BodySpheres.from_spec`, a YAML file (see :meth:`BodySpheres.load`), or ``"auto"``:
         spheres derived from the URDF's collision shapes (:meth:`BodySpheres.from_urdf`, with
-        ``sphere_options``; meshes are looked up relative to the URDF). Without body points the
+        ``sphere_options``; meshes are looked up relative to the URDF; links with a mesh or box
+        get fitted spheres, :func:`tgo.spheres.fit_urdf`, whose figures stay in ``sphere_fit``),
+        or a fit's settings ``{budget: N, ...}`` (:class:`tgo.spheres.SphereFitConfig`; also as a
+        YAML file ``body_points: {budget: N}``). Without body points the
         end effector alone is checked for collision. ``fixed_joints`` ``{joint: value}`` turns
         joints into fixed ones (:func:`fix_joints`), e.g. a gripper's fingers."""
         path = Path(path)
@@ -725,8 +741,18 @@ class Robot:
         urdf = path.read_text()
         if fixed_joints:
             urdf = fix_joints(urdf, fixed_joints)
-        if isinstance(body_points, str) and body_points == "auto":
-            body = BodySpheres.from_urdf(urdf, base_dir=path.parent, **dict(sphere_options or {}))
+        sphere_fit = None
+        if isinstance(body_points, (str, Path)) and body_points != "auto":
+            from .spheres import fit_request
+
+            body_points = fit_request(body_points) or body_points
+        if isinstance(body_points, Mapping) or (isinstance(body_points, str) and body_points == "auto"):
+            from .spheres import fit_urdf, split_options
+
+            options = {**dict(sphere_options or {}), **(dict(body_points) if isinstance(body_points, Mapping) else {})}
+            cfg, cover = split_options(options)
+            sphere_fit = fit_urdf(urdf, base_dir=path.parent, config=cfg, **cover)
+            body = sphere_fit.body
         elif isinstance(body_points, (str, Path)):
             body = BodySpheres.load(body_points)
         elif body_points is None:
@@ -735,7 +761,9 @@ class Robot:
             body = body_points
         else:
             body = BodySpheres.from_spec(body_points)
-        return cls(urdf, end_effector, body, task_axes, ee_offset, name or path.stem)
+        robot = cls(urdf, end_effector, body, task_axes, ee_offset, name or path.stem)
+        robot.sphere_fit = sphere_fit
+        return robot
 
     @classmethod
     def builtin(cls, name: str, **options) -> "Robot":
