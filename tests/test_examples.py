@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-RUNNABLE = ["tgo", "tgo.planner", "tgo.robot", "tgo.scene", "tgo.costs", "tgo.trajectory", "tgo.demos", "tgo.banded"]
+RUNNABLE = ["tgo", "tgo.planner", "tgo.robot", "tgo.scene", "tgo.costs", "tgo.trajectory", "tgo.demos", "tgo.banded", "tgo.spheres"]
 
 
 def test_readme_library_example(tmp_path, monkeypatch):

@@ -42,6 +42,7 @@ from .kinematics import KinematicTree
 from .multistart import MultiStartResult, plan_multistart
 from .robot import BodySpheres, Robot
 from .scene import Scene
+from .spheres import SphereFit, SphereFitConfig, fit_urdf
 
 __version__ = "0.1.0"
 
@@ -72,6 +73,8 @@ __all__ = [
     "Robot",
     "Scene",
     "SmoothnessCost",
+    "SphereFit",
+    "SphereFitConfig",
     "Step",
     "TermEvaluation",
     "TrajectoryDistribution",
@@ -83,6 +86,7 @@ __all__ = [
     "block_banded_to_dense",
     "collision_check",
     "data_path",
+    "fit_urdf",
     "metric_weights",
     "plan_multistart",
     "solve_banded_spd",

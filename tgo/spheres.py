@@ -1,4 +1,4 @@
-"""Compact body spheres fitted to a robot's collision geometry (meshes and primitives).
+r"""Compact body spheres fitted to a robot's collision geometry (meshes and primitives).
 
 Each link's collision shapes (trimesh meshes in the link frame) are sampled on their surface and
 in their interior; sphere centres start at k-means centres of the interior samples and are then
@@ -18,14 +18,20 @@ The fit is checked, per link, on fresh samples (another seed):
 
 Example::
 
-    from tgo.spheres import SphereFitConfig, fit_urdf, link_geometry
-    fit = fit_urdf(urdf_text, base_dir="robots/ur_description/urdf", config=SphereFitConfig(budget=30))
-    fit.body                 # tgo.BodySpheres: every link's spheres (fitted or from primitives)
-    fit.summary()            # per-link counts, coverage and overshoot figures
-    fit.write_yaml("spheres.yaml")   # the format that ``tgo plan --body-spheres`` reads
+    import re
+    from tgo.robot import find_example_robot_data
+    from tgo.spheres import SphereFitConfig, fit_links, fit_urdf, link_geometry
 
-    geoms = link_geometry(urdf_text, base_dir=...)   # {link: [(trimesh.Trimesh, T (4, 4))]}
-    fit = fit_links(geoms, SphereFitConfig(per_link=4))
+    path = find_example_robot_data() / "robots/ur_description/urdf/ur5_robot.urdf"
+    urdf = re.sub(r"<\?xml[^>]*\?>", "", path.read_text())   # the text, without its XML declaration
+    fit = fit_urdf(urdf, base_dir=path.parent, config=SphereFitConfig(budget=6),
+                   links=["forearm_link", "wrist_1_link"])   # default: every link, 40 spheres at most
+    fit.body                          # tgo.BodySpheres in link frames
+    fit.summary()["coverage_m"]       # figures per link and in all (see above)
+    fit.write_yaml("spheres.yaml")    # the format that ``tgo plan --body-spheres`` reads
+
+    geoms = link_geometry(urdf, base_dir=path.parent, links=["wrist_1_link"])  # {link: [(trimesh, T)]}
+    fit_links(geoms, SphereFitConfig(per_link=3)).links[0].radii
 """
 
 from __future__ import annotations
@@ -56,8 +62,8 @@ __all__ = [
     "record_fit",
 ]
 
-# Spheres shared among all fitted links unless a budget is given (the links use fewer when an
-# extra sphere would shrink no union by more than ``min_gain``).
+# Spheres shared among all fitted links unless a budget is given (at least two per link; the links
+# use fewer when an extra sphere would shrink no union by more than ``min_gain``).
 DEFAULT_SPHERE_BUDGET = 40
 # Options of the primitive covers (tgo.BodySpheres.from_urdf) that may sit beside the fit's.
 COVER_OPTIONS = ("spacing", "box_cells", "mesh_pitch", "prune")
@@ -90,7 +96,8 @@ class FitLinks(str, enum.Enum):
 class SphereFitConfig:
     """Settings of the sphere fit (lengths in metres, volumes in m³).
 
-    ``budget``: spheres in total over the fitted links (default :data:`DEFAULT_SPHERE_BUDGET`);
+    ``budget``: spheres in total over the fitted links (default :data:`DEFAULT_SPHERE_BUDGET`, or
+    two per fitted link if that is more);
     ``per_link``: exactly this many spheres per fitted link instead (overrides ``budget``);
     ``max_per_link``: the most spheres one link gets from a total budget;
     ``tolerance``: the coverage the fit is checked against (every surface sample within it);
@@ -140,9 +147,10 @@ class SphereFitConfig:
             raise ValueError(f"body spheres: unknown fit option(s) {unknown}, expected some of {sorted(names)}")
         return cls(**options)
 
-    @property
-    def total(self) -> int:
-        return DEFAULT_SPHERE_BUDGET if self.budget is None else int(self.budget)
+    def total(self, links: int) -> int:
+        """The total budget for ``links`` fitted links: ``budget``, or by default
+        :data:`DEFAULT_SPHERE_BUDGET` and at least two spheres per link."""
+        return max(DEFAULT_SPHERE_BUDGET, 2 * links) if self.budget is None else int(self.budget)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -198,7 +206,7 @@ class SphereFit:
         union = sum(f.union_volume for f in self.links)
         err = math.sqrt(sum(f.union_volume_error ** 2 for f in self.links))
         out = {"fitted_spheres": sum(f.count for f in self.links),
-               "budget": self.config.per_link and f"{self.config.per_link} per link" or self.config.total,
+               "budget": self.config.per_link and f"{self.config.per_link} per link" or self.config.total(len(self.links)),
                "tolerance_m": self.config.tolerance}
         if self.links:
             out.update({"coverage_m": round(max(f.coverage for f in self.links), 5),
@@ -427,17 +435,18 @@ def _fit_k(cover: np.ndarray, interior: np.ndarray, k: int, cfg: SphereFitConfig
     Σ r³: each point goes to the sphere of least power distance |p - c|² - r², then each centre moves to
     the centre of the smallest ball around its points (Bădoiu–Clarkson steps towards the
     farthest point, all spheres at once)."""
+    from scipy import ndimage
     from scipy.spatial.distance import cdist
 
-    c = _kmeans(interior if len(interior) >= k else cover, k, rng)
+    c = _kmeans(interior if len(interior) >= k else cover, k, rng).copy()
     r = np.zeros(len(c))
     best = None
     for _ in range(cfg.iterations):
         d = cdist(cover, c)  # (n, k)
         lab = np.argmin(d * d - r[None] ** 2, 1)  # power distance: the sphere it sticks out of least
-        own = lab[:, None] == np.arange(len(c))[None]  # (n, k) point i belongs to sphere j
-        used = own.any(0)
-        r = np.where(used, np.where(own, d, 0.0).max(0), 0.0)
+        used = np.bincount(lab, minlength=len(c)) > 0
+        r = np.zeros(len(c))
+        np.maximum.at(r, lab, d[np.arange(len(cover)), lab])
         cost = float(np.sum(r ** 3))
         if best is None or cost < best[0] * (1 - 1e-4):
             best, stale = (cost, c[used].copy(), r[used].copy()), 0
@@ -445,11 +454,14 @@ def _fit_k(cover: np.ndarray, interior: np.ndarray, k: int, cfg: SphereFitConfig
             stale += 1
             if stale >= 4:
                 break
+        ids = np.flatnonzero(used)
         for i in range(_BC_STEPS):  # smallest enclosing balls of the current assignment
-            far = np.argmax(np.where(own, d, -1.0), 0)  # (k,) each sphere's farthest point
-            c = np.where(used[:, None], c + (cover[far] - c) / (i + 2), c)
-            d = cdist(cover, c)
-        r = np.where(used, np.where(own, d, 0.0).max(0), 0.0)
+            dd = np.linalg.norm(cover - c[lab], axis=1)  # (n,) to the own centre
+            far = np.asarray(ndimage.maximum_position(dd, lab, ids)).reshape(-1)  # each sphere's farthest point
+            c[ids] += (cover[far] - c[ids]) / (i + 2)
+        dd = np.linalg.norm(cover - c[lab], axis=1)
+        r = np.zeros(len(c))
+        np.maximum.at(r, lab, dd)
     _, c, r = best
     return c, np.maximum(r - cfg.slack, 0.0)
 
@@ -551,9 +563,10 @@ def fit_links(geometry: Mapping[str, Sequence[tuple]], config: SphereFitConfig |
     if cfg.per_link is not None:
         counts = {l: [cfg.per_link] for l in links}
     else:
-        if cfg.total < len(links):
-            raise ValueError(f"body spheres: a budget of {cfg.total} spheres is less than one per fitted link ({len(links)} links)")
-        top = min(cfg.max_per_link, cfg.total - len(links) + 1)
+        total = cfg.total(len(links))
+        if total < len(links):
+            raise ValueError(f"body spheres: a budget of {total} spheres is less than one per fitted link ({len(links)} links)")
+        top = min(cfg.max_per_link, total - len(links) + 1)
         counts = {l: list(range(1, top + 1)) for l in links}
     fits, shapes = {}, {}
     for l in links:
@@ -568,7 +581,7 @@ def fit_links(geometry: Mapping[str, Sequence[tuple]], config: SphereFitConfig |
                     cur = fits[l][k]
                 best[l][k] = cur
         fits = best
-        spare = cfg.total - len(links)
+        spare = total - len(links)
         while spare > 0:
             gains = {l: fits[l][chosen[l]][2] - fits[l][chosen[l] + 1][2] for l in links if chosen[l] + 1 in fits[l]}
             if not gains:
