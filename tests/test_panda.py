@@ -134,7 +134,7 @@ def test_boxes_cylinders_and_spheres_of_any_urdf_are_covered(tmp_path):
     path = tmp_path / "b.urdf"
     path.write_text(BOX_URDF)
     robot = tgo.Robot.from_urdf(path, "ee", body_points="auto")  # the box's link gets fitted spheres
-    fitted = BodySpheres.from_urdf(BOX_URDF, fit="auto")
+    fitted = robot.sphere_fit.body
     assert robot.num_body_points == len(fitted.links) < len(spheres.links) and set(robot.body.links) == {"arm"}
 
 

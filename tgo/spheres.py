@@ -68,8 +68,9 @@ DEFAULT_SPHERE_BUDGET = 40
 # Options of the primitive covers (tgo.BodySpheres.from_urdf) that may sit beside the fit's.
 COVER_OPTIONS = ("spacing", "box_cells", "mesh_pitch", "prune")
 _BC_STEPS = 12  # Bădoiu–Clarkson steps per refinement round
-_MAX_WINDING_FACES = 20000  # larger shapes are tested for containment as their convex hull
-_CANDIDATES = 600  # interior samples tried as sphere centres by the set cover
+_MAX_WINDING_FACES = 5000  # larger shapes are tested for containment as their convex hull
+_CANDIDATES = 300  # interior samples tried as sphere centres by the set cover
+_SET_COVER_POINTS = 2000  # samples the set cover covers
 _MARGINS = tuple(0.002 * 1.4**i for i in range(12))  # δ of the set cover, 2 mm .. 8 cm
 _DENSE = 4  # the final radii reach surface samples this many times denser than the fit's
 
@@ -479,6 +480,7 @@ def _set_cover(cover: np.ndarray, interior: np.ndarray, surface: np.ndarray, cou
     idx = rng.choice(len(interior), min(_CANDIDATES, len(interior)), replace=False)
     cand = interior[idx]
     depth = cKDTree(surface).query(cand)[0]  # (M,) distance to the surface
+    cover = cover[rng.choice(len(cover), min(_SET_COVER_POINTS, len(cover)), replace=False)]  # the final radii grow anyway
     dist = cdist(cand, cover)  # (M, n)
     out: dict = {}
     kmax = max(counts)
@@ -513,27 +515,36 @@ def _grow(points: np.ndarray, c: np.ndarray, r: np.ndarray, slack: float) -> np.
     return out
 
 
-def _fit_link(link: str, geoms: Sequence[tuple], counts: Sequence[int], cfg: SphereFitConfig):
-    """Fits with each sphere count in ``counts``; returns {k: (centres, radii, the union's volume
-    outside the convex hull)}, the link's meshes and their hull."""
-    seed = np.random.SeedSequence([cfg.seed, *link.encode()])
-    rng = np.random.default_rng(seed)
-    meshes, hull = _link_mesh(geoms)
-    surface, interior = _samples(meshes, hull, cfg.surface_samples, cfg.interior_samples, rng)
-    cover = np.concatenate([surface, interior])
-    dense, _ = _samples(meshes, hull, _DENSE * cfg.surface_samples, 0, rng)
-    covers = _set_cover(cover, interior, surface, counts, cfg.slack, np.random.default_rng([cfg.seed, 3, *link.encode()]))
-    fits = {}
-    for k in counts:
-        tries = [_fit_k(cover, interior, k, cfg, np.random.default_rng([cfg.seed, k, *link.encode()]))]
-        if k in covers:
-            tries.append(covers[k])
-        for c, r in tries:  # both already stop ``slack`` short of their samples
-            r = _grow(dense, c, r, cfg.slack)
-            excess, _ = _union_volume(c, r, cfg.volume_samples // 4, np.random.default_rng([cfg.seed, 7, k]), hull)
-            if k not in fits or excess < fits[k][2]:
-                fits[k] = (c, r, excess)
-    return fits, meshes, hull
+class _LinkFitter:
+    """One link's samples and its fits by sphere count, computed when first asked for."""
+
+    def __init__(self, link: str, geoms: Sequence[tuple], cfg: SphereFitConfig, counts: Sequence[int]):
+        self.link, self.cfg, self.counts = link, cfg, list(counts)
+        rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, *link.encode()]))
+        self.meshes, self.hull = _link_mesh(geoms)
+        self.surface, self.interior = _samples(self.meshes, self.hull, cfg.surface_samples, cfg.interior_samples, rng)
+        self.cover = np.concatenate([self.surface, self.interior])
+        self.dense, _ = _samples(self.meshes, self.hull, _DENSE * cfg.surface_samples, 0, rng)
+        self._covers: dict | None = None
+        self._fits: dict = {}
+
+    def fit(self, k: int) -> tuple[np.ndarray, np.ndarray, float]:
+        """(centres, radii, the union's volume outside the convex hull) of the better of the
+        k-means and the set-cover fit with at most k spheres."""
+        if k not in self._fits:
+            cfg, seed = self.cfg, [self.cfg.seed, *self.link.encode()]
+            if self._covers is None:
+                self._covers = _set_cover(self.cover, self.interior, self.surface, self.counts, cfg.slack,
+                                          np.random.default_rng([seed[0], 3, *seed[1:]]))
+            tries = [_fit_k(self.cover, self.interior, k, cfg, np.random.default_rng([seed[0], k, *seed[1:]]))]
+            if k in self._covers:
+                tries.append(self._covers[k])
+            for c, r in tries:  # both already stop ``slack`` short of their samples
+                r = _grow(self.dense, c, r, cfg.slack)
+                excess, _ = _union_volume(c, r, cfg.volume_samples // 8, np.random.default_rng([cfg.seed, 7, k]), self.hull)
+                if k not in self._fits or excess < self._fits[k][2]:
+                    self._fits[k] = (c, r, excess)
+        return self._fits[k]
 
 
 def _check(link, c, r, meshes, hull, cfg) -> LinkFit:
@@ -568,22 +579,16 @@ def fit_links(geometry: Mapping[str, Sequence[tuple]], config: SphereFitConfig |
             raise ValueError(f"body spheres: a budget of {total} spheres is less than one per fitted link ({len(links)} links)")
         top = min(cfg.max_per_link, total - len(links) + 1)
         counts = {l: list(range(1, top + 1)) for l in links}
-    fits, shapes = {}, {}
-    for l in links:
-        fits[l], *shapes[l] = _fit_link(l, geometry[l], counts[l], cfg)
+    fitters = {l: _LinkFitter(l, geometry[l], cfg, counts[l]) for l in links}
     chosen = {l: counts[l][0] for l in links}
+    best = {l: fitters[l].fit(chosen[l]) for l in links}  # the least excess with at most chosen[l] spheres
     if cfg.per_link is None:
-        best = {l: {} for l in links}  # k -> the fit with the least excess volume using at most k spheres
-        for l in links:
-            cur = None
-            for k in counts[l]:
-                if cur is None or fits[l][k][2] < cur[2]:
-                    cur = fits[l][k]
-                best[l][k] = cur
-        fits = best
         spare = total - len(links)
         while spare > 0:
-            gains = {l: fits[l][chosen[l]][2] - fits[l][chosen[l] + 1][2] for l in links if chosen[l] + 1 in fits[l]}
+            gains = {}
+            for l in links:
+                if chosen[l] + 1 in counts[l]:
+                    gains[l] = best[l][2] - min(best[l][2], fitters[l].fit(chosen[l] + 1)[2])
             if not gains:
                 break
             l = max(gains, key=gains.get)
@@ -591,10 +596,12 @@ def fit_links(geometry: Mapping[str, Sequence[tuple]], config: SphereFitConfig |
                 break
             chosen[l] += 1
             spare -= 1
+            if fitters[l].fit(chosen[l])[2] < best[l][2]:
+                best[l] = fitters[l].fit(chosen[l])
     out = []
     for l in links:
-        c, r, _ = fits[l][chosen[l]]
-        out.append(_check(l, c, r, *shapes[l], cfg))
+        c, r, _ = best[l]
+        out.append(_check(l, c, r, fitters[l].meshes, fitters[l].hull, cfg))
     return SphereFit(tuple(out), None, cfg)
 
 
