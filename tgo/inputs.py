@@ -142,8 +142,8 @@ def load_robot(
     text = str(spec)
     if text in BUILTIN_ROBOTS:
         if any(v is not None for v in (end_effector, task_axes)) or fixed_joints or sphere_options:
-            _fail(f"robot: options --ee-link, --task-axes, --fixed-joint and --sphere-budget apply to URDF files, "
-                  f"not to the built-in '{text}'")
+            _fail(f"robot: options --ee-link, --task-axes, --fixed-joint, --sphere-budget and --sphere-fit apply to URDF "
+                  f"files, not to the built-in '{text}'")
         try:
             if text == "panda" and body_spheres not in (None, "auto"):
                 return Robot.builtin("panda", body_points=_existing(body_spheres, "body spheres"))

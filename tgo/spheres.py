@@ -16,6 +16,9 @@ The fit is checked, per link, on fresh samples (another seed):
   the link's convex hull;
 * ``overshoot_m``: how far the union's surface sticks out beyond the convex hull.
 
+A hull of more than 200 vertices is replaced by the hull of 200 of them, chosen by farthest-point
+sampling: it lies inside the exact hull, so the volume ratio and the overshoot read high, never low.
+
 Example::
 
     import re
@@ -69,6 +72,9 @@ DEFAULT_SPHERE_BUDGET = 40
 COVER_OPTIONS = ("spacing", "box_cells", "mesh_pitch", "prune")
 _BC_STEPS = 12  # Bădoiu–Clarkson steps per refinement round
 _MAX_WINDING_FACES = 5000  # larger shapes are tested for containment as their convex hull
+_WINDING_PAIRS = 2_000_000  # interior samples are fewer on large meshes: at most this many point-triangle pairs
+_MIN_INTERIOR = 300
+_MAX_HULL_VERTICES = 200  # larger hulls are replaced by the hull of 200 of their vertices (an inner hull)
 _CANDIDATES = 300  # interior samples tried as sphere centres by the set cover
 _SET_COVER_POINTS = 2000  # samples the set cover covers
 _MARGINS = tuple(0.002 * 1.4**i for i in range(12))  # δ of the set cover, 2 mm .. 8 cm
@@ -299,7 +305,17 @@ def _link_mesh(geoms: Sequence[tuple]):
         m = mesh.copy()
         m.apply_transform(np.asarray(T, dtype=np.float64))
         meshes.append(m)
-    hull = trimesh.convex.convex_hull(np.concatenate([m.vertices for m in meshes]))
+    vertices = np.concatenate([m.vertices for m in meshes])
+    try:
+        hull = trimesh.convex.convex_hull(vertices)
+        if len(hull.vertices) > _MAX_HULL_VERTICES:  # a hull of its farthest-spread vertices: inside the exact one
+            hull = trimesh.convex.convex_hull(hull.vertices[_farthest_points(hull.vertices, _MAX_HULL_VERTICES)])
+        if not hull.volume > 0:
+            raise ValueError("flat hull")
+    except Exception:  # flat or degenerate geometry (qhull refuses it): its bounding box, 0.1 mm thick at least
+        lo, hi = vertices.min(0), vertices.max(0)
+        hull = trimesh.creation.box(extents=np.maximum(hi - lo, 1e-4))
+        hull.apply_translation((lo + hi) / 2)
     return meshes, hull
 
 
@@ -311,17 +327,28 @@ def winding_number(mesh, pts: np.ndarray, chunk: int = 2_000_000) -> np.ndarray:
     centre = tri.reshape(-1, 3).mean(0)
     tri = (tri - centre).astype(np.float32)  # float32 after centring: solid angles to ~1e-6
     pts = (pts - centre).astype(np.float32)
+    corners = [tri[:, j, i][None] for j in range(3) for i in range(3)]  # 9 x (1, F)
     out = np.zeros(len(pts))
     step = max(1, chunk // max(len(tri), 1))
     for s in range(0, len(pts), step):
-        v = tri[None] - pts[s : s + step, None, None]  # (n, F, 3, 3)
-        a, b, c = v[..., 0, :], v[..., 1, :], v[..., 2, :]
-        la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
-        num = np.einsum("nfi,nfi->nf", a, np.cross(b, c))
-        den = la * lb * lc + np.einsum("nfi,nfi->nf", a, b) * lc + np.einsum("nfi,nfi->nf", b, c) * la \
-            + np.einsum("nfi,nfi->nf", c, a) * lb
-        out[s : s + step] = np.arctan2(num, den).sum(1) / (2 * math.pi)
+        p = pts[s : s + step, :, None]  # (n, 3, 1)
+        ax, ay, az, bx, by, bz, cx, cy, cz = (corners[k] - p[:, k % 3] for k in range(9))  # (n, F) each
+        la, lb, lc = np.sqrt(ax * ax + ay * ay + az * az), np.sqrt(bx * bx + by * by + bz * bz), np.sqrt(cx * cx + cy * cy + cz * cz)
+        num = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+        den = la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (bx * cx + by * cy + bz * cz) * la \
+            + (cx * ax + cy * ay + cz * az) * lb
+        out[s : s + step] = np.arctan2(num, den).sum(1, dtype=np.float64) / (2 * math.pi)
     return out
+
+
+def _farthest_points(points: np.ndarray, n: int) -> np.ndarray:
+    """Indices of n points chosen by farthest-point sampling from the first (deterministic)."""
+    idx = [0]
+    d = np.linalg.norm(points - points[0], axis=1)
+    for _ in range(n - 1):
+        idx.append(int(np.argmax(d)))
+        d = np.minimum(d, np.linalg.norm(points - points[idx[-1]], axis=1))
+    return np.asarray(idx)
 
 
 def _inside(meshes, hull, pts: np.ndarray) -> np.ndarray:
@@ -343,11 +370,15 @@ def _samples(meshes, hull, n_surface: int, n_interior: int, rng: np.random.Gener
     import trimesh
 
     areas = np.array([m.area for m in meshes])
+    if not areas.sum() > 0:
+        raise ValueError("body spheres: a link's collision meshes have no surface area")
     counts = np.maximum(1, np.round(n_surface * areas / areas.sum()).astype(int))
     surface = np.concatenate([trimesh.sample.sample_surface(m, int(c), seed=int(rng.integers(2**31)))[0]
                               for m, c in zip(meshes, counts)])
     lo, hi = hull.bounds
     fill = max(hull.volume / max(np.prod(hi - lo), 1e-18), 1e-3)
+    faces = sum(len(m.faces) for m in meshes)
+    n_interior = min(n_interior, max(_MIN_INTERIOR, int(_WINDING_PAIRS / max(faces, 1))))  # bounded work on large meshes
     interior = np.zeros((0, 3))
     for _ in range(4):
         box = rng.uniform(lo, hi, (int(min(1.5 * n_interior / fill, 200000)), 3))
@@ -665,6 +696,9 @@ def _fit_urdf(urdf, base_dir, package_dirs, cfg: SphereFitConfig, links, cover_o
     if rest:
         others = BodySpheres.from_urdf(urdf, links=rest, base_dir=base_dir, package_dirs=package_dirs, fit="none", **cover_options)
     if not chosen and not rest:
+        on_static = sorted({sh.link for sh in collision_shapes(urdf)} & static)
+        if on_static:
+            raise ValueError(f"body points: every collision shape is on a link that no joint moves ({on_static})")
         raise ValueError("body points: the URDF has no collision shapes" + (f" on links {list(links)}" if links else ""))
     return SphereFit(fit.links, others, cfg)
 
