@@ -1,13 +1,16 @@
 r"""Compact body spheres fitted to a robot's collision geometry (meshes and primitives).
 
-Each link's collision shapes (trimesh meshes in the link frame) are sampled on their surface and
-in their interior; sphere centres start at k-means centres of the interior samples and are then
-refined: every sample goes to the sphere of least power distance |p - c|² - r², each centre
-moves towards the centre of the smallest ball around its samples, and the radius becomes the
-distance to its farthest sample less a ``slack`` (m); last, radii grow until every sample of a
-four times denser surface sampling lies within ``slack`` of the union. A total sphere ``budget`` is shared among
-the links greedily, one sphere at a time to the link whose union's volume outside the link's
-convex hull shrinks most.
+Each link's collision shapes (trimesh meshes in the link frame; :func:`fit_urdf` leaves out the
+links that no joint moves) are sampled on their surface and, by winding numbers, in their interior. For each
+sphere count two fits are tried and the one whose union has less volume outside the link's convex
+hull is kept: k-means centres of the interior samples, refined (every sample goes to the sphere of
+least power distance |p - c|² - r², each centre moves towards the centre of the smallest ball
+around its samples, the radius reaches its farthest sample), and a medial-axis set cover (interior
+samples with their distance to the surface plus a margin, picked greedily). Radii stop ``slack``
+(m) short of the fit's samples, then grow until every sample of a four times denser surface
+sampling lies within ``slack`` of the union. A total sphere ``budget`` is shared among the links
+greedily, one sphere at a time to the link whose union's volume outside its convex hull shrinks
+most.
 
 The fit is checked, per link, on fresh samples (another seed):
 
@@ -62,6 +65,7 @@ __all__ = [
     "static_links",
     "split_options",
     "distance_to_union",
+    "winding_number",
     "record_fit",
 ]
 
