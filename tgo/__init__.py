@@ -44,6 +44,7 @@ from .kinematics import KinematicTree
 from .multistart import MultiStartResult, plan_multistart
 from .robot import BodySpheres, Robot
 from .scene import Scene
+from .spheres import SphereFit, SphereFitConfig, fit_urdf
 
 __version__ = "0.1.0"
 
@@ -76,6 +77,8 @@ __all__ = [
     "Robot",
     "Scene",
     "SmoothnessCost",
+    "SphereFit",
+    "SphereFitConfig",
     "Step",
     "TermEvaluation",
     "TrajectoryDistribution",
@@ -88,6 +91,7 @@ __all__ = [
     "collision_check",
     "data_path",
     "inverse_kinematics",
+    "fit_urdf",
     "metric_weights",
     "plan_multistart",
     "solve_banded_spd",

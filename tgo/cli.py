@@ -88,6 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="collision spheres: 'auto' (from the URDF's <collision> shapes) or a YAML file")
     g.add_argument("--fixed-joint", action="append", type=_joint_value, default=[], metavar="JOINT=VALUE",
                    help="URDF: freeze a joint at a value (repeatable), e.g. gripper fingers")
+    _sphere_arguments(g)
     g.add_argument("--task-axes", type=int, nargs="+", help="URDF: world axes of the task space (planar robot: 0 1)")
     g.add_argument("--joint-limit", action="append", type=_joint_range, default=[], metavar="JOINT=LOWER,UPPER",
                    help="URDF: limits of a joint (rad or m; repeatable), for a joint the URDF gives none or to narrow them")
@@ -148,6 +149,20 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
     p.set_defaults(func=cmd_plan)
 
+    sp = sub.add_parser("spheres", help="fit body spheres to a URDF's collision geometry and write them as YAML and .rrd",
+                        description="Fit compact body spheres to a URDF's collision meshes (and boxes; every shape with "
+                                    "--sphere-fit all). Writes --out (the YAML that tgo plan --body-spheres reads) and, "
+                                    "beside it, an .rrd of the spheres over the collision meshes.")
+    sp.add_argument("urdf", help="a URDF file")
+    sp.add_argument("--out", required=True, help="YAML file to write (the .rrd gets the same name with .rrd)")
+    sp.add_argument("--fixed-joint", action="append", type=_joint_value, default=[], metavar="JOINT=VALUE",
+                    help="freeze a joint at a value (repeatable), e.g. gripper fingers")
+    _sphere_arguments(sp)
+    _package_path_flag(sp)
+    sp.add_argument("--json", action="store_true", help="print the fit's figures as JSON")
+    sp.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
+    sp.set_defaults(func=cmd_spheres)
+
     q = sub.add_parser("info", help="summarize a demonstrations, bag, scene, trajectory, URDF or .rrd file")
     q.add_argument("file", help="a .npz, .csv, .yaml, point cloud, .urdf, .rrd file or a ROS bag")
     q.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -161,6 +176,32 @@ def _package_path_flag(group) -> None:
     group.add_argument("--package-path", action="append", default=[], metavar="DIR",
                        help="URDF: a folder for package:// mesh paths, the package itself or a folder holding packages "
                             "(repeatable; also searched: $ROS_PACKAGE_PATH, share/ of $AMENT_PREFIX_PATH)")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return v
+
+
+def _sphere_arguments(group) -> None:
+    from .spheres import DEFAULT_SPHERE_BUDGET
+
+    group.add_argument("--sphere-budget", type=_positive_int, metavar="N",
+                       help=f"URDF: at most N body spheres fitted to the collision meshes, shared among the links "
+                            f"(default {DEFAULT_SPHERE_BUDGET})")
+    group.add_argument("--sphere-fit", choices=("auto", "all", "none"), default=None,
+                       help="URDF: links that get fitted spheres: auto (default: links with a mesh or box), all "
+                            "(primitives too), none (meshes voxelized, boxes gridded)")
+
+
+def _sphere_options(args) -> dict | None:
+    out = {k: v for k, v in (("budget", args.sphere_budget), ("fit", args.sphere_fit)) if v is not None}
+    return out or None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -316,7 +357,7 @@ def cmd_plan(args) -> int:
 
     # ---------------------------------------------------------------- inputs (all checked before any output)
     robot = inputs.load_robot(args.robot, args.ee_link, args.body_spheres, dict(args.fixed_joint) or None, args.task_axes,
-                              args.package_path, dict(args.joint_limit) or None)
+                              args.package_path, dict(args.joint_limit) or None, _sphere_options(args))
     inputs.require_joint_limits(robot)
     _log(args, f"robot '{robot.name}': {robot.dof} joints, {robot.num_body_points} body spheres, end effector "
                f"'{robot.end_effector_link}'")
@@ -555,6 +596,33 @@ def _write_outputs(folder: Path, robot, demos, aligned, cond, obstacles, result,
         rec.log_arm(name, robot.skeleton(result.trajectory[0]))
 
 
+# ====================================================================== spheres
+def cmd_spheres(args) -> int:
+    import torch
+
+    from . import inputs
+    from .spheres import link_geometry, record_fit
+
+    robot = inputs.load_robot(args.urdf, None, "auto", dict(args.fixed_joint) or None, None, args.package_path,
+                              None, _sphere_options(args))
+    if robot.sphere_fit is None:
+        raise inputs.InputError(f"body spheres: {args.urdf}: the URDF has no <collision> shapes to fit spheres to")
+    out = Path(args.out)
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        raise inputs.InputError(f"body spheres: --out {out}: expected a .yaml file")
+    robot.sphere_fit.write_yaml(out)
+    lo, hi = robot.limits(torch.zeros(1, dtype=torch.float64))
+    q = torch.zeros(robot.dof, dtype=torch.float64).clamp(lo, hi)
+    frames = {k: v.numpy() for k, v in robot.link_frames(q).items()}
+    record_fit(robot.sphere_fit, link_geometry(robot._urdf, base_dir=Path(args.urdf).parent, package_dirs=args.package_path), frames, out.with_suffix(".rrd"))
+    summary = {"file": str(out), "recording": str(out.with_suffix(".rrd")), **robot.sphere_fit.summary()}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        _print_summary(summary)
+    return EXIT_OK
+
+
 # ====================================================================== info
 def cmd_info(args) -> int:
     from .inputs import InputError
@@ -694,9 +762,9 @@ def _info_yaml(path: Path) -> dict:
     raise InputError(f"{path}: expected a YAML mapping, got {type(data).__name__}")
 
 
-def _info_urdf(path: Path, package_dirs: Sequence[str] = ()) -> dict:
-    """The robot's kinematics and collision geometry, without building body spheres (mesh files
-    are only located, not read)."""
+def _info_urdf(path: Path, package_dirs: Sequence[str] = (), fit: bool = True) -> dict:
+    """The robot's kinematics and collision geometry, and the body spheres fitted to its meshes
+    and boxes with their coverage and overshoot figures (``fit``)."""
     from .inputs import InputError, load_robot
     from .robot import collision_shapes, _resolve_mesh
 
@@ -731,6 +799,10 @@ def _info_urdf(path: Path, package_dirs: Sequence[str] = ()) -> dict:
         notes.append("tgo plan needs limits for these joints: --joint-limit JOINT=LOWER,UPPER or --fixed-joint JOINT=VALUE")
     if notes:
         out["notes"] = notes
+    if fit and any(sh.kind in ("mesh", "box") for sh in shapes):  # the body spheres tgo plan would fit
+        from .spheres import fit_urdf
+
+        out["sphere_fit"] = fit_urdf(robot._urdf, base_dir=path.parent, package_dirs=list(package_dirs)).summary()
     return out
 
 

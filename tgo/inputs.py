@@ -140,6 +140,7 @@ def load_robot(
     task_axes: Sequence[int] | None = None,
     package_dirs: Sequence[str | Path] = (),
     joint_limits: dict[str, tuple[float, float]] | None = None,
+    sphere_options: dict | None = None,
 ) -> Robot:
     """A built-in robot name (``planar3``, ``panda``) or a URDF file.
 
@@ -148,12 +149,16 @@ def load_robot(
     end effector alone) or a YAML file (see :meth:`tgo.BodySpheres.load`), ``fixed_joints``
     ``{joint: value}`` freezes joints (e.g. a gripper's fingers), ``task_axes`` picks the world
     axes of a planar robot (default x y z), ``package_dirs`` are folders for ``package://``
-    paths (:func:`tgo.robot.package_roots`) and ``joint_limits`` ``{joint: (lower, upper)}``
-    sets limits the URDF lacks or overrides them."""
+    paths (:func:`tgo.robot.package_roots`), ``joint_limits`` ``{joint: (lower, upper)}``
+    sets limits the URDF lacks or overrides them, and ``sphere_options`` (e.g.
+    ``{"budget": 30}``, :class:`tgo.spheres.SphereFitConfig` fields) set the fit of spheres to
+    the collision meshes."""
     text = str(spec)
     if text in BUILTIN_ROBOTS:
-        if any(v is not None for v in (end_effector, task_axes)) or fixed_joints or package_dirs or joint_limits:
-            _fail(f"robot: options --ee-link, --task-axes, --fixed-joint, --joint-limit and --package-path apply to URDF "
+        if (any(v is not None for v in (end_effector, task_axes)) or fixed_joints or package_dirs or joint_limits
+                or sphere_options):
+            _fail(f"robot: options --ee-link, --task-axes, --fixed-joint, --joint-limit, --package-path, --sphere-budget "
+                  f"and --sphere-fit apply to URDF "
                   f"files, not to the built-in '{text}'")
         try:
             if text == "panda" and body_spheres not in (None, "auto"):
@@ -248,7 +253,7 @@ def load_robot(
     try:
         return Robot.from_urdf(path, end_effector, bodies, task_axes=task_axes or (0, 1, 2),
                                fixed_joints=fixed_joints or None, package_dirs=list(package_dirs),
-                               limits=joint_limits or None)
+                               limits=joint_limits or None, sphere_options=sphere_options)
     except (ValueError, KeyError, IndexError, AttributeError, TypeError) as exc:
         _fail(f"robot URDF: {path}: {exc}")
 
