@@ -167,9 +167,11 @@ def test_body_spheres_of_a_fine_mesh_stay_within_memory():
     """``body_points="auto"`` (what ``tgo plan`` builds) on the URDF with the finest collision
     mesh of example-robot-data (a 48k-triangle COLLADA base): a child process under 2 GB."""
     path = ROBOTS / "borinot_description/urdf/borinot_flying_arm_2.urdf"
-    code = ("import resource, sys; from tgo import inputs; r = inputs.load_robot(sys.argv[1]); "
-            "print(r.num_body_points, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)")
+    code = ("import resource, sys; from tgo import inputs; fitted = inputs.load_robot(sys.argv[1]); "
+            "voxels = inputs.load_robot(sys.argv[1], sphere_options={'fit': 'none'}); "
+            "print(fitted.num_body_points, voxels.num_body_points, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)")
     r = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    spheres, peak_mb = map(int, r.stdout.split())
-    assert spheres > 100 and peak_mb < MEMORY_LIMIT_MB, (spheres, peak_mb)
+    fitted, voxels, peak_mb = map(int, r.stdout.split())
+    # the fitted spheres (the default) and the voxel cover of the same mesh, both within the bound
+    assert 0 < fitted < voxels and voxels > 100 and peak_mb < MEMORY_LIMIT_MB, (fitted, voxels, peak_mb)

@@ -802,7 +802,10 @@ def _info_urdf(path: Path, package_dirs: Sequence[str] = (), fit: bool = True) -
     if fit and any(sh.kind in ("mesh", "box") for sh in shapes):  # the body spheres tgo plan would fit
         from .spheres import fit_urdf
 
-        out["sphere_fit"] = fit_urdf(robot._urdf, base_dir=path.parent, package_dirs=list(package_dirs)).summary()
+        try:
+            out["sphere_fit"] = fit_urdf(robot._urdf, base_dir=path.parent, package_dirs=list(package_dirs)).summary()
+        except ValueError as exc:  # e.g. every shape on the base: tgo plan needs --body-spheres
+            out.setdefault("notes", []).append(f"no body spheres: {exc}")
     return out
 
 
