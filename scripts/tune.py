@@ -179,7 +179,8 @@ def _write_recording(path: Path, robot, data: AvoidanceSet, guide, evals: dict, 
                 if has_star:
                     rec.log_path("theta_star", _ee(robot, ev.trajectories[2, i]), entity=f"{root}/theta_star",
                                  color=(30, 80, 220, 255))
-        rec.log_costs("tuning", {"best_of_generation": np.array(result.L_history), "best_so_far": np.array(result.best_so_far)})
+        rec.log_costs("tuning", {"best_of_generation": np.array(result.L_history), "best_so_far": np.array(result.best_so_far)},
+                      plot="L(θ) per generation")
 
 
 @hydra.main(version_base="1.3", config_path=CONF, config_name="tune")

@@ -21,7 +21,7 @@ import yaml
 
 import tgo
 from tgo import cli
-from tgo.recording import read_recording
+from tgo.recording import read_blueprint, read_recording
 
 CORPUS = Path(__file__).parent / "corpus"
 CASES = yaml.safe_load((CORPUS / "cases.yaml").read_text())["cases"]
@@ -91,8 +91,13 @@ def test_plan_writes_every_output(tmp_path, capsys):
     free, clearance = tgo.collision_check(robot, scene, torch.as_tensor(q)[None])
     assert bool(free[0]) and abs(float(clearance[0]) - m["min_clearance_m"]) < 1e-12
     info = read_recording(out / "plan.rrd")
-    for entity in ("world/demos/0", "world/distribution/covariance", "world/scene/sphere", "world/paths/tgo", "costs/tgo/total"):
+    for entity in ("world/demos/0", "world/distribution/covariance", "world/scene/sphere", "world/paths/tgo", "costs/tgo/total",
+                   "world/arm/tgo", "world/arm/tgo/links"):
         assert entity in info["entities"], entity
+    bp = read_blueprint(out / "plan.rrd")  # planar3: a 2-D scene, one plot of tgo's weighted terms
+    assert [v["kind"] for v in bp["views"]] == ["2D", "TimeSeries"] and bp["timeline"] == "iteration"
+    weights = m["planner"]["weights"]
+    assert bp["views"][1]["contents"] == ["costs/tgo/total"] + [f"costs/tgo/{k}" for k in weights if weights[k] > 0]
     assert "tgo plan (tgo, lm)" in stderr  # the progress bar
 
 

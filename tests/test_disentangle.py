@@ -20,7 +20,7 @@ from omegaconf.errors import ValidationError
 import tgo
 from tgo.experiments import disentangle as D
 from tgo.experiments.disentangle_config import register
-from tgo.recording import read_recording
+from tgo.recording import read_blueprint, read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(ROOT / "conf")
@@ -214,6 +214,12 @@ def test_script_end_to_end_writes_its_outputs(tmp_path):
                    "world/arm/chomp/links", "costs/tgo/total"):
         assert entity in rec["entities"], (entity, rec["entities"])
     assert {"iteration", "waypoint"} <= set(rec["timelines"])
+    bp = read_blueprint(out / "run.rrd")
+    scene = bp["views"][0]
+    assert scene["kind"] == "3D" and scene["origin"] == "world" and scene["contents"] == ["$origin/**"]
+    assert [v["kind"] for v in bp["views"][1:]] == ["TimeSeries", "TimeSeries"]
+    assert "costs/chomp/demo" not in {c for v in bp["views"] for c in v["contents"]}  # CHOMP has no demo term
+    assert scene["area"] == max(v["area"] for v in bp["views"])
 
 
 @pytest.mark.slow

@@ -14,7 +14,7 @@ from omegaconf.errors import ValidationError
 
 from tgo.experiments.config import register
 from tgo.experiments.planar import run
-from tgo.recording import read_recording
+from tgo.recording import read_blueprint, read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(ROOT / "conf")
@@ -94,6 +94,15 @@ def test_script_end_to_end_writes_its_outputs(tmp_path):
     ):
         assert entity in rec["entities"], (entity, rec["entities"])
     assert {"iteration", "waypoint"} <= set(rec["timelines"])
+    assert "costs/tgo/man" not in rec["entities"] and "costs/chomp/demo" not in rec["entities"]  # weight 0
+    bp = read_blueprint(out / "run.rrd")
+    scene = bp["views"][0]
+    assert scene["kind"] == "2D" and scene["contents"] == ["world/**"] and bp["timeline"] == "iteration"
+    assert [v["contents"] for v in bp["views"][1:]] == [
+        ["costs/tgo/total", "costs/tgo/smooth", "costs/tgo/obs", "costs/tgo/demo"],
+        ["costs/chomp/total", "costs/chomp/smooth", "costs/chomp/obs"],
+    ]
+    assert scene["area"] == max(v["area"] for v in bp["views"])
 
 
 def test_joblib_launcher_sweep(tmp_path):

@@ -171,3 +171,132 @@ def test_covariance_ellipsoids_reconstruct(P):
         if P == 2:
             np.testing.assert_allclose(half[k, 2], 1e-3)
             np.testing.assert_allclose(R[2], [0.0, 0.0, 1.0], atol=1e-12)
+
+
+# ---------------------------------------------------------------------- blueprint and 2-D logging
+def _chunk_columns(path, entity):
+    """{component name: last value} of the recording-store chunks of ``entity``."""
+    from rerun.chunk import RrdReader
+
+    out = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path.lstrip("/") == entity:
+            batch = chunk.to_record_batch()
+            for name, column in zip(batch.schema.names, batch.columns):
+                out.setdefault(name, []).extend(column.to_pylist() if ":" in name else [])
+    return out
+
+
+def _experiment(path, P, torch_inputs):
+    """A recording as the experiments write one: two planners, zero-weight terms, arm and body."""
+    d, _ = _synthetic(P, torch_inputs)
+    weights = {"tgo": {"smooth": 1.0, "obs": 1000.0, "demo": 0.01, "man": 0.0},
+               "chomp": {"smooth": 1.0, "obs": 1000.0, "demo": 0.0, "man": 0.0}}
+    terms = {"total": np.linspace(5.0, 1.0, T), "smooth": np.linspace(3.0, 1.0, T), "obs": np.linspace(1e-3, 0.0, T),
+             "demo": np.linspace(20.0, 10.0, T), "man": np.zeros(T)}
+    with Recording(path, application_id="tgo_test") as rec:
+        rec.log_demonstrations(d["demos"])
+        rec.log_distribution(d["mean"], d["cov"], n_sigma=2.0)
+        rec.log_spheres(d["centers"], d["radii"])
+        for name in ("tgo", "chomp"):
+            rec.log_iterations(name, d[f"hist_{name}"])
+            rec.log_costs(name, terms, weights=weights[name])
+            rec.log_arm(name, d["links"])
+            rec.log_body(name, d["links"][:, 1:], np.full(L - 1, 0.05))
+    return terms, weights
+
+
+@pytest.mark.parametrize("P,torch_inputs", [(2, False), (3, True)])
+def test_blueprint_read_back(tmp_path, P, torch_inputs):
+    from tgo.recording import read_blueprint
+
+    path = tmp_path / f"exp_p{P}.rrd"
+    terms, weights = _experiment(path, P, torch_inputs)
+    bp = read_blueprint(path)
+    assert bp["application_id"] == "tgo_test" and bp["timeline"] == "iteration"
+    scene, *plots = bp["views"]
+    assert scene["kind"] == ("2D" if P == 2 else "3D")
+    assert (scene["origin"], scene["contents"]) == (("/", ["world/**"]) if P == 2 else ("world", ["$origin/**"]))
+    assert "iteration" in scene["name"] and "waypoint" in scene["name"]  # both timelines named in the layout
+    assert [v["kind"] for v in plots] == ["TimeSeries", "TimeSeries"]
+    assert [v["name"] for v in plots] == ["tgo cost per iteration", "chomp cost per iteration"]
+    for view, name in zip(plots, ("tgo", "chomp")):  # one plot per planner: its weighted terms and the total
+        expected = ["total"] + [t for t in ("smooth", "obs", "demo", "man") if weights[name][t] > 0]
+        assert view["contents"] == [f"costs/{name}/{t}" for t in expected]
+    drawn = {c for v in bp["views"] for c in v["contents"]}
+    assert not drawn & {"costs/tgo/man", "costs/chomp/demo", "costs/chomp/man"}
+    ents = set(read_recording(path)["entities"])
+    assert not ents & {"costs/tgo/man", "costs/chomp/demo", "costs/chomp/man"}  # zero weight: not logged either
+    assert {"world/arm/tgo/links", "world/arm/chomp/links", "costs/chomp/obs"} <= ents
+    # the scene view takes most of the viewport
+    assert scene["area"] == pytest.approx(0.75) and all(v["area"] < scene["area"] for v in plots)
+    assert sum(v["area"] for v in bp["views"]) == pytest.approx(1.0)
+
+
+def test_weighted_costs_read_back(tmp_path):
+    path = tmp_path / "costs.rrd"
+    terms, weights = _experiment(path, 2, False)
+    for term in ("smooth", "obs", "demo"):
+        cols = _chunk_columns(path, f"costs/tgo/{term}")
+        values = np.concatenate([np.asarray(v, dtype=np.float64).reshape(-1) for v in cols["Scalars:scalars"]])
+        np.testing.assert_allclose(values, weights["tgo"][term] * terms[term], rtol=1e-6)  # float32 in the file
+        assert cols["SeriesLines:names"][-1] == [f"tgo: {weights['tgo'][term]:g} × {term}"]
+    total = _chunk_columns(path, "costs/tgo/total")["Scalars:scalars"]
+    np.testing.assert_allclose(np.concatenate([np.asarray(v).reshape(-1) for v in total]), terms["total"], rtol=1e-6)
+
+
+def test_planar_data_are_2d(tmp_path):
+    """A planar recording stores 2-D archetypes and two coordinates, never a third."""
+    path = tmp_path / "planar.rrd"
+    _experiment(path, 2, False)
+    demo = _chunk_columns(path, "world/demos/0")
+    assert "LineStrips2D:strips" in demo and not any("3D" in k for k in demo)
+    assert all(len(p) == 2 for strip in demo["LineStrips2D:strips"][-1] for p in strip)
+    for entity, component in (("world/obstacles", "Points2D:positions"), ("world/arm/tgo/links", "Points2D:positions"),
+                              ("world/distribution/covariance", "LineStrips2D:strips"),
+                              ("world/plans/tgo/ee", "LineStrips2D:strips")):
+        cols = _chunk_columns(path, entity)
+        assert component in cols and not any("3D" in k for k in cols), (entity, sorted(cols))
+    body = _chunk_columns(path, "world/arm/tgo/links")
+    assert len(body["Points2D:positions"]) == N and all(len(row) == L - 1 for row in body["Points2D:positions"])
+
+
+def test_mixed_task_dimensions_raise(tmp_path):
+    d2, _ = _synthetic(2, False)
+    d3, _ = _synthetic(3, False)
+    with Recording(tmp_path / "mixed.rrd") as rec:
+        rec.log_demonstrations(d2["demos"])
+        with pytest.raises(ValueError, match="P = 2"):
+            rec.log_path("tgo", d3["mean"])
+        with pytest.raises(ValueError, match="radii"):
+            rec.log_body("tgo", d2["links"], np.ones(L + 1))
+
+
+def test_covariance_outlines_lie_on_the_n_sigma_ellipse():
+    from tgo.recording import covariance_outlines
+
+    g = np.random.default_rng(2)
+    A = g.standard_normal((6, 2, 2))
+    cov = A @ np.swapaxes(A, 1, 2) + 0.05 * np.eye(2)
+    mean = g.standard_normal((6, 2))
+    pts = covariance_outlines(mean, cov, n_sigma=2.0, segments=40)  # (6, 41, 2)
+    assert pts.shape == (6, 41, 2)
+    np.testing.assert_allclose(pts[:, 0], pts[:, -1])  # closed
+    dev = pts - mean[:, None]
+    maha = np.einsum("ksi,kij,ksj->ks", dev, np.linalg.inv(cov), dev)
+    np.testing.assert_allclose(maha, 4.0, rtol=1e-9)  # (x-mu)^T C^-1 (x-mu) = n_sigma^2
+
+
+def test_read_blueprint_without_one(tmp_path):
+    from tgo.recording import read_blueprint
+
+    path = tmp_path / "plain.rrd"
+    stream = rr.RecordingStream("tgo_plain", default_enabled=True)
+    stream.save(path)
+    stream.log("world/p", rr.Points3D(np.zeros((2, 3))), static=True)
+    stream.flush()
+    stream.disconnect()
+    with pytest.raises(ValueError, match="no blueprint"):
+        read_blueprint(path)
+    with pytest.raises(FileNotFoundError):
+        read_blueprint(tmp_path / "nope.rrd")

@@ -264,7 +264,7 @@ def run_script(script, args, cwd):
 
 
 def test_script_end_to_end(tmp_path):
-    from tgo.recording import read_recording
+    from tgo.recording import read_blueprint, read_recording
 
     out = tmp_path / "run"
     args = [f"hydra.run.dir={out}", "popsize=3", "generations=2", "planner.iterations=3", "planner.gradient=exact",
@@ -281,6 +281,10 @@ def test_script_end_to_end(tmp_path):
     info = read_recording(out / "tuning.rrd")
     assert {"world/train/0/demonstration", "world/train/0/tuned", "world/train/0/obstacles",
             "world/heldout/3/theta_star"} <= set(info["entities"])
+    bp = read_blueprint(out / "tuning.rrd")
+    assert [(v["kind"], v["name"]) for v in bp["views"]][1:] == [("TimeSeries", "L(θ) per generation")]
+    assert bp["views"][0]["kind"] == "2D" and bp["views"][1]["contents"] == ["costs/tuning/best_of_generation",
+                                                                             "costs/tuning/best_so_far"]
     # the same run dir again: resumes from the checkpoint (nothing left to plan but the final evaluation)
     run_script("tune.py", args, tmp_path)
     m2 = json.loads((out / "metrics.json").read_text())

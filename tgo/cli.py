@@ -470,9 +470,7 @@ def _write_outputs(folder: Path, robot, demos, aligned, cond, obstacles, result,
         rec.log_scene(obstacles.scene)
         rec.log_path("initial", robot.end_effector(result.initial[0])[0])
         name = metrics["planner"]["method"]
-        rec.log_path(name, ee)
-        rec.log_costs(name, {"total": result.cost[0].numpy(), **{k: v[0].numpy() for k, v in result.costs.items()}})
-        rec.log_arm(name, robot.skeleton(result.trajectory[0]))
+        rec.log_plan(name, robot, result, final_entity=f"world/paths/{name}")
 
 
 # ====================================================================== info

@@ -284,11 +284,18 @@ class PlanResult:
     # then the best finite one the optimizer reached (never NaN), not necessarily a converged one
     backed_off: Tensor | None = None
     evaluations: Tensor | None = None  # (B,) cost evaluations, the initial one included
+    weights: Tensor | None = None  # (B, T) the weight of every term of ``costs`` (0 where the method has no such term)
 
     @property
     def converged(self) -> Tensor:
         """(B,) bool: ended by the convergence criterion (never a stall or the iteration cap)."""
         return self.status == PlanStatus.CONVERGED
+
+    def term_weights(self, b: int = 0) -> dict[str, float]:
+        """The weight of every term of ``costs`` in problem ``b`` (empty if unknown)."""
+        if self.weights is None:
+            return {}
+        return {k: float(w) for k, w in zip(self.costs, self.weights[b].tolist())}
 
     @property
     def status_names(self) -> list[str]:
@@ -318,6 +325,7 @@ class PlanResult:
             iterations=cat("iterations"), status=cat("status"), collision_free=cat("collision_free"),
             min_clearance=cat("min_clearance"), within_limits=cat("within_limits"), method=parts[0].method,
             history=cat("history", True), backed_off=cat("backed_off"), evaluations=cat("evaluations"),
+            weights=cat("weights"),
         )
 
     def __getitem__(self, b: int) -> "PlanResult":
@@ -326,6 +334,7 @@ class PlanResult:
             pick(self.trajectory), pick(self.initial), pick(self.cost), {k: pick(v) for k, v in self.costs.items()},
             pick(self.iterations), pick(self.status), pick(self.collision_free), pick(self.min_clearance),
             pick(self.within_limits), self.method, pick(self.history), pick(self.backed_off), pick(self.evaluations),
+            pick(self.weights),
         )
 
 
@@ -819,6 +828,7 @@ class Planner:
             history=torch.stack(hist_traj, 1) if record else None,
             backed_off=state.backed_off,
             evaluations=state.evaluations,
+            weights=lam,
         )
 
     def _covariant_pass(self, problem: Problem, s: "_State", idx: Tensor) -> None:

@@ -884,8 +884,6 @@ def _write_figures(out: Path, robot, guide: Guide, sd: SceneData, results: dict,
 
 
 def _write_recording(path: Path, robot: Robot, guide: Guide, sd: SceneData, results: dict, context) -> None:
-    import rerun as rr
-
     from ..recording import COLORS, Recording
 
     demo_ee = _ee(robot, guide.demos.as_tensor(guide.cond.mean_q.dtype))
@@ -895,23 +893,9 @@ def _write_recording(path: Path, robot: Robot, guide: Guide, sd: SceneData, resu
         rec.log_points(sd.can, "world/pointcloud/can", color=(240, 150, 20, 255), radii=0.002)
         if len(sd.obstacles):
             rec.log_points(sd.obstacles, "world/pointcloud/obstacles", color=COLORS["points"], radii=0.002)
-        rec.log_spheres(*sd.can_spheres, entity="world/spheres/can", color=(240, 150, 20, 90))
+        rec.log_spheres(*sd.can_spheres, entity="world/spheres/can", color=(245, 200, 140, 255))
         if len(sd.obstacle_spheres[1]):
-            rec.log_spheres(*sd.obstacle_spheres, entity="world/spheres/obstacles", color=(40, 170, 60, 90))
+            rec.log_spheres(*sd.obstacle_spheres, entity="world/spheres/obstacles", color=(150, 210, 160, 255))
         rec.log_path("initial", _np(guide.cond.mean_ee[0]))
-        radii = robot.body.radii
         for m, res in results.items():
-            hist = res.history if res.history is not None else res.trajectory[:, None]
-            rec.log_iterations(m, _ee(robot, hist[0]))
-            rec.log_costs(m, {"total": _np(res.cost[0]), **{k: _np(v[0]) for k, v in res.costs.items()}})
-            traj = res.trajectory[0]
-            rec.log_arm(m, robot.skeleton(traj))
-            body = _np(robot.kinematics(traj, validate=False).positions[:, 1:, :])  # (N, U, 3)
-            stream = rec.stream
-            try:
-                for n, centres in enumerate(body):
-                    stream.set_time("waypoint", sequence=n)
-                    stream.log(f"world/arm/{m}/links", rr.Ellipsoids3D(centers=centres, radii=radii, colors=[rec.plan_color(m)[:3] + (70,)],
-                                                                       fill_mode=rr.components.FillMode.Solid))
-            finally:
-                stream.reset_time()
+            rec.log_plan(m, robot, res)

@@ -313,7 +313,4 @@ def _write_recording(path: Path, robot, demos, guide, scene: Scene, results: dic
         rec.log_spheres(sph["centers"][0][valid], sph["radii"][0][valid])
         rec.log_path("initial", _ee(robot, results[next(iter(results))].initial[:1])[0])
         for m, res in results.items():
-            hist = res.history if res.history is not None else res.trajectory[:, None]
-            rec.log_iterations(m, _ee(robot, hist[0]))
-            rec.log_costs(m, {"total": _np(res.cost[0]), **{k: _np(v[0]) for k, v in res.costs.items()}})
-            rec.log_arm(m, robot.skeleton(res.trajectory[0]))
+            rec.log_plan(m, robot, res, body=False)  # the planar arm is drawn by its skeleton
