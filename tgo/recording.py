@@ -17,7 +17,7 @@ weighted cost terms and their total stacks on the right, and the time panel open
 Example::
 
     import tgo
-    from tgo.recording import Recording, read_recording
+    from tgo.recording import Recording, read_blueprint, read_recording
 
     with Recording("planar.rrd", recording_name="planar3 demo") as rec:
         rec.log_demonstrations(demo_ee)                     # (M, N, P) -> world/demos/{m}
@@ -27,6 +27,7 @@ Example::
         rec.log_costs("tgo", {"smooth": s, "obs": o, "man": m}, weights={"man": 0.0})  # man: not logged
         rec.log_arm("tgo", link_points)                     # (N, L, P) on timeline "waypoint"
         rec.log_body("tgo", body_points, radii)             # (N, U, P), (U,) on timeline "waypoint"
+        rec.log_plan("chomp", robot, result)                # a tgo.PlanResult: its history, costs, final path, arm, body
     info = read_recording("planar.rrd")
     # {"entities": ["costs/tgo/obs", ..., "world/plans/tgo/ee"],
     #  "timelines": ["iteration", "log_time", "waypoint"], "num_chunks": 23}
