@@ -1,7 +1,9 @@
 """Write the UR5 example of the README (``tgo/data/ur5_example/``), seeded: five demonstrations of
 a sweep over a table as CSV files (time + the six joints), a point cloud of a box standing under
-the middle of the sweep, and a YAML scene with the table top (z = 0, the UR5's mounting plane) and
-a ball put on the demonstrations' mean path halfway through.
+the middle of the sweep, and a YAML scene with the table and
+a ball put on the demonstrations' mean path halfway through. The table top lies 5 mm below the
+mounting plane: the fitted sphere of the UR5's shoulder reaches 2.4 mm below it (its flat
+bottom is covered by one round sphere).
 
 The demonstrations turn the shoulder from one side to the other while the shoulder and elbow
 lift the hand over the box; they differ in how high and when they lift (the middle of the motion
@@ -86,12 +88,13 @@ def main() -> None:
     k = SAMPLES // 2
     scene = {
         "units": "m",
-        "boxes": [{"name": "table", "center": [0.0, 0.0, -0.02], "size": [2.0, 2.0, 0.04], "rpy": [0, 0, 0]}],
+        "boxes": [{"name": "table", "center": [0.0, 0.0, -0.025], "size": [2.0, 2.0, 0.04], "rpy": [0, 0, 0]}],
         "spheres": [{"name": "ball", "center": [round(float(x), 4) for x in mean[k]], "radius": 0.06}],
     }
     (OUT / "scene.yaml").write_text(
-        "# The UR5 example's table (its top is the UR5's mounting plane, z = 0) and a ball on the\n"
-        "# demonstrations' mean path; written by scripts/make_ur5_example.py\n"
+        "# The UR5 example's table (its top 5 mm below the UR5's mounting plane z = 0, which the fitted\n"
+        "# shoulder sphere reaches below by 2.4 mm) and a ball on the demonstrations' mean path;\n"
+        "# written by scripts/make_ur5_example.py\n"
         + yaml.safe_dump(scene, sort_keys=False, default_flow_style=None))
     print(f"wrote {OUT}: 5 demonstrations, box point cloud ({len(box)} points), scene.yaml; "
           f"mean path height {mean[:, 2].min():.3f}-{mean[:, 2].max():.3f} m, ball at {scene['spheres'][0]['center']}")
