@@ -14,7 +14,7 @@ from tgo.experiments.bench import PkPathRobot, bench_banded, panda_problems
 
 ROOT = Path(__file__).resolve().parents[1]
 ITEMS = ("single_plan", "batched", "pk_ratio", "banded_solve", "block_banded_solve", "kernel_overhead", "convergence",
-         "memory", "bookshelf", "evaluation", "compiled_plans")
+         "memory", "bookshelf", "evaluation", "compiled_plans", "broad_phase")
 
 
 def test_pk_path_robot_matches_tgo_kinematics():
@@ -53,7 +53,7 @@ def test_bench_script_writes_every_item(tmp_path):
             f"hydra.run.dir={tmp_path / 'run'}", "quick_batch_sizes=[1,2]", "quick_pk_batch=2", "iterations=3",
             "quick_repeats=1", "batched_iterations=3", "quick_banded_batch=4", "banded_n=32", "quick_bookshelf_iterations=3",
             "bookshelf_planner.seeds=2", "convergence.quick_covariant_iterations=30", "convergence.repeats=1",
-            "peer=false"]
+            "peer=false", "broad_phase.waypoints=16"]
     proc = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads(out.read_text())
@@ -64,6 +64,9 @@ def test_bench_script_writes_every_item(tmp_path):
     assert all(v["waypoint_iters_per_s"] > 0 for v in data["batched"].values())
     assert data["pk_ratio"]["plan_speedup"] > 0 and data["kernel_overhead"]["overhead"] > 0
     assert data["memory"]["largest_batch"]["peak_rss_mb"] > 0
+    floor = data["broad_phase"]["table"]
+    assert floor["grid_used"] and floor["grid_cost"] == pytest.approx(floor["plain_cost"], rel=1e-12)
+    assert not data["broad_phase"]["cli_clouds"]["grid_used"]  # too compact for the grid to save work
     conv = data["convergence"]
     assert set(conv) == {"planar_early_tgo", "planar_early_chomp", "planar_late_tgo", "planar_late_chomp"}
     for row in conv.values():
@@ -79,3 +82,14 @@ def test_bench_script_writes_every_item(tmp_path):
     assert "peer" not in data
     shelf = {k: v for k, v in data["bookshelf"].items() if k != "settings"}
     assert shelf and all(v["of"] == 5 for v in shelf.values())
+
+
+def test_bench_runs_standalone_items_by_themselves(tmp_path):
+    out = tmp_path / "bench.json"
+    args = [sys.executable, str(ROOT / "scripts" / "bench.py"), "only=[banded_solve]", "threads=1", f"out={out}",
+            f"hydra.run.dir={tmp_path / 'run'}", "repeats=1", "banded_batch=4", "banded_n=32"]
+    proc = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    data = json.loads(out.read_text())
+    assert set(data) == {"settings", "banded_solve", "total_s"}
+    assert data["banded_solve"]["max_rel_diff_vs_linalg_solve"] < 1e-10

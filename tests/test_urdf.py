@@ -41,16 +41,29 @@ def _info(argv):
     return code, out.getvalue(), err.getvalue()
 
 
-def test_every_example_robot_data_urdf_loads_or_gets_a_reason():
-    """``tgo info`` on each of the 69 URDFs: exit 0 with the robot summary, or exit 2 with one
-    line that says why (never 3); each call within 30 s; the process's peak memory under 2 GB."""
-    assert len(URDFS) == 69
-    loaded, refused = [], {}
+def _sweep() -> dict:
+    """``tgo info --json`` on every URDF, in this process: {name: (exit code, seconds, stdout,
+    stderr)} and the process's peak memory (MB)."""
+    calls = {}
     for path in URDFS:
-        name = str(Path(path).relative_to(ROBOTS))
         t = time.perf_counter()
         code, out, err = _info(["info", path, "--json"])
-        elapsed = time.perf_counter() - t
+        calls[str(Path(path).relative_to(ROBOTS))] = (code, time.perf_counter() - t, out, err)
+    return {"calls": calls, "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}  # kB on Linux
+
+
+@pytest.mark.slow
+def test_every_example_robot_data_urdf_loads_or_gets_a_reason():
+    """``tgo info`` on each of the 69 URDFs, in a fresh interpreter: exit 0 with the robot
+    summary (and its fitted body spheres), or exit 2 with one line that says why (never 3); each
+    call within 30 s; the interpreter's peak memory over all of them under 2 GB."""
+    assert len(URDFS) == 69
+    code = f"import json, sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); from test_urdf import _sweep; print(json.dumps(_sweep()))"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    loaded, refused = [], {}
+    for name, (code, elapsed, out, err) in result["calls"].items():
         assert elapsed < CALL_LIMIT_S, (name, elapsed)
         assert code in (cli.EXIT_OK, cli.EXIT_INPUT), (name, code, err)
         if code == cli.EXIT_OK:
@@ -66,8 +79,7 @@ def test_every_example_robot_data_urdf_loads_or_gets_a_reason():
     assert sorted(refused) == sorted(REFUSED), sorted(refused)
     for name, reason in REFUSED.items():
         assert reason in refused[name], refused[name]
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
-    assert peak_mb < MEMORY_LIMIT_MB, peak_mb
+    assert result["peak_mb"] < MEMORY_LIMIT_MB, result["peak_mb"]
 
 
 @pytest.mark.parametrize("name", ["ur_description/urdf/ur5_robot.urdf", "talos_data/robots/talos_full_v2.urdf",

@@ -658,6 +658,21 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
     out: dict = {"settings": {**_plain(cfg), "torch": torch.__version__, "body_spheres": robot.num_body_points,
                               "device_name": torch.cuda.get_device_name() if torch.device(device).type == "cuda" else "cpu"}}
     t0 = time.perf_counter()
+    only = list(cfg.get("only") or [])
+    if only:  # the items that stand alone, by themselves (the others share problems and results)
+        alone = {
+            "banded_solve": lambda: bench_banded(int(cfg.banded_n), int(cfg.quick_banded_batch if quick else cfg.banded_batch),
+                                                 robot.dof, repeats, dtype, device),
+            "broad_phase": lambda: bench_broad_phase(cfg.broad_phase, repeats, dtype, device),
+        }
+        unknown = sorted(set(only) - set(alone))
+        if unknown:
+            raise ValueError(f"bench: only= takes some of {sorted(alone)}, got {unknown}")
+        for item in only:
+            progress(item)
+            out[item] = alone[item]()
+        out["total_s"] = time.perf_counter() - t0
+        return out
 
     progress("single_plan")
     init, scene = panda_problems(robot, 1, cfg.waypoints, cfg.obstacles, dtype=dtype, device=device)
@@ -820,20 +835,26 @@ def bookshelf(cfg, robot: Robot, dtype, device, quick: bool) -> dict:
 
 def summary(result: dict) -> str:
     """A few lines with the headline numbers of a :func:`run` result."""
-    sp = result["single_plan"]
-    lines = [f"single plan: {sp['median_ms']:.1f} ms median ({sp['ms_per_iteration']:.2f} ms/iteration, "
-             f"{sp.get('trials_per_round', 1)} line-search trials per call"
-             + (f"; {sp['one_trial_per_call_median_ms']:.1f} ms with 1)" if "one_trial_per_call_median_ms" in sp else ")")]
-    for k, v in result["batched"].items():
-        lines.append(f"batched {k}: {v['waypoint_iters_per_s']:.0f} waypoint-iterations/s ({v['median_ms']:.0f} ms)")
-    p = result["pk_ratio"]
-    lines.append(f"vs pytorch-kinematics path at B={p['B']}: plan {p['plan_speedup']:.2f}x, kernel {p['kernel_speedup']:.2f}x")
-    k = result["kernel_overhead"]
-    lines.append(f"kernel overhead: {k['overhead']:.2f}x per iteration ({k['evaluations_per_iteration']:.2f} evaluations/iteration)")
-    b = result["banded_solve"]
-    lines.append(f"banded solve: {b['speedup_solve_vs_linalg_solve']:.1f}x vs torch.linalg.solve "
-                 f"({b['speedup_factor_and_solve_vs_linalg_solve']:.1f}x with the factorization), "
-                 f"rel diff {b['max_rel_diff_vs_linalg_solve']:.1e}")
+    lines = []
+    for k, v in result.get("broad_phase", {}).items():
+        lines.append(f"broad phase {k} ({v['obstacle_spheres']} spheres): plain {v['plain_ms']:.1f} ms, grid "
+                     f"{v['grid_ms']:.1f} ms ({v['grid_over_plain']:.2f}x, grid used: {v['grid_used']})")
+    if "single_plan" in result:
+        sp = result["single_plan"]
+        lines.append(f"single plan: {sp['median_ms']:.1f} ms median ({sp['ms_per_iteration']:.2f} ms/iteration, "
+                     f"{sp.get('trials_per_round', 1)} line-search trials per call"
+                     + (f"; {sp['one_trial_per_call_median_ms']:.1f} ms with 1)" if "one_trial_per_call_median_ms" in sp else ")"))
+        for k, v in result["batched"].items():
+            lines.append(f"batched {k}: {v['waypoint_iters_per_s']:.0f} waypoint-iterations/s ({v['median_ms']:.0f} ms)")
+        p = result["pk_ratio"]
+        lines.append(f"vs pytorch-kinematics path at B={p['B']}: plan {p['plan_speedup']:.2f}x, kernel {p['kernel_speedup']:.2f}x")
+        k = result["kernel_overhead"]
+        lines.append(f"kernel overhead: {k['overhead']:.2f}x per iteration ({k['evaluations_per_iteration']:.2f} evaluations/iteration)")
+    if "banded_solve" in result:
+        b = result["banded_solve"]
+        lines.append(f"banded solve: {b['speedup_solve_vs_linalg_solve']:.1f}x vs torch.linalg.solve "
+                     f"({b['speedup_factor_and_solve_vs_linalg_solve']:.1f}x with the factorization), "
+                     f"rel diff {b['max_rel_diff_vs_linalg_solve']:.1e}")
     for k, v in result.get("block_banded_solve", {}).items():
         lines.append(f"block-banded solve {k}: {v['speedup_vs_dense_cholesky']:.1f}x vs dense Cholesky, "
                      f"{v['speedup_vs_linalg_solve']:.1f}x vs torch.linalg.solve (factor + solve "
@@ -862,9 +883,10 @@ def summary(result: dict) -> str:
                          f"collision-free {r['collision_free']}; tgo/PyRoki time {v.get('tgo_over_pyroki_time', float('nan')):.3f}")
         else:
             lines.append(f"peer: {v}")
-    m = result["memory"]["largest_batch"]
-    lines.append(f"memory: B={m['B']} peak RSS {m.get('peak_rss_mb', float('nan')):.0f} MB")
-    for k, v in result["bookshelf"].items():
+    if "memory" in result:
+        m = result["memory"]["largest_batch"]
+        lines.append(f"memory: B={m['B']} peak RSS {m.get('peak_rss_mb', float('nan')):.0f} MB")
+    for k, v in result.get("bookshelf", {}).items():
         if k == "settings":
             continue
         lines.append(f"bookshelf {k}: {v['solved']}/{v['of']} solved, {v['solved_under_1s']} under 1 s, median {v['median_s']:.2f} s")
