@@ -7,7 +7,7 @@ import contextlib
 import glob
 import io
 import json
-import resource
+import os
 import subprocess
 import sys
 import time
@@ -41,27 +41,41 @@ def _info(argv):
     return code, out.getvalue(), err.getvalue()
 
 
-def _sweep() -> dict:
-    """``tgo info --json`` on every URDF, in this process: {name: (exit code, seconds, stdout,
-    stderr)} and the process's peak memory (MB)."""
+PEAK_KB = "int(open('/proc/self/status').read().split('VmHWM:')[1].split()[0])"  # this process's own peak RSS
+# (ru_maxrss would not do: a child inherits its parent's at fork, and a test run's parent is large)
+
+
+def _sweep(paths) -> dict:
+    """``tgo info --json`` on each URDF of ``paths``, in this process: {name: (exit code,
+    seconds, stdout, stderr)} and the process's peak memory (MB)."""
     calls = {}
-    for path in URDFS:
+    for path in paths:
         t = time.perf_counter()
         code, out, err = _info(["info", path, "--json"])
         calls[str(Path(path).relative_to(ROBOTS))] = (code, time.perf_counter() - t, out, err)
-    return {"calls": calls, "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}  # kB on Linux
+    return {"calls": calls, "peak_mb": eval(PEAK_KB) / 1024}
 
 
 @pytest.mark.slow
 def test_every_example_robot_data_urdf_loads_or_gets_a_reason():
-    """``tgo info`` on each of the 69 URDFs, in a fresh interpreter: exit 0 with the robot
-    summary (and its fitted body spheres), or exit 2 with one line that says why (never 3); each
-    call within 30 s; the interpreter's peak memory over all of them under 2 GB."""
+    """``tgo info`` on each of the 69 URDFs, in two fresh interpreters side by side (half each):
+    exit 0 with the robot summary (and its fitted body spheres), or exit 2 with one line that
+    says why (never 3); each call within 30 s; each interpreter's peak memory under 2 GB."""
     assert len(URDFS) == 69
-    code = f"import json, sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); from test_urdf import _sweep; print(json.dumps(_sweep()))"
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    here = str(Path(__file__).parent)
+    procs = []
+    for half in (URDFS[0::2], URDFS[1::2]):
+        code = f"import json, sys; sys.path.insert(0, {here!r}); from test_urdf import _sweep; print(json.dumps(_sweep({half!r})))"
+        procs.append(subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                      env={**os.environ, "OMP_NUM_THREADS": "1"}))
+    result = {"calls": {}, "peak_mb": 0.0}
+    for proc in procs:
+        stdout, stderr = proc.communicate(timeout=1800)
+        assert proc.returncode == 0, stderr[-3000:]
+        part = json.loads(stdout.strip().splitlines()[-1])
+        result["calls"].update(part["calls"])
+        result["peak_mb"] = max(result["peak_mb"], part["peak_mb"])
+    assert len(result["calls"]) == 69
     loaded, refused = [], {}
     for name, (code, elapsed, out, err) in result["calls"].items():
         assert elapsed < CALL_LIMIT_S, (name, elapsed)
@@ -87,12 +101,14 @@ def test_every_example_robot_data_urdf_loads_or_gets_a_reason():
 def test_tgo_info_console_script_time_and_memory(name):
     """Three of them through the console script: an encoding declaration with .dae meshes, a
     ``package:///`` path, mimic fingers; each child within 30 s and 2 GB (its peak RSS)."""
+    launcher = ("import atexit, runpy, sys; atexit.register(lambda: print('peak_kb', " + PEAK_KB + ", file=sys.stderr)); "
+                "runpy.run_module('tgo.cli', run_name='__main__', alter_sys=True)")  # python -m tgo.cli, reporting its peak
     t = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "tgo.cli", "info", str(ROBOTS / name)], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-c", launcher, "info", str(ROBOTS / name)], capture_output=True, text=True,
                        timeout=120)
     elapsed = time.perf_counter() - t
-    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024  # the largest child so far
     assert r.returncode == 0, r.stderr
+    peak_mb = int(r.stderr.split("peak_kb")[-1].split()[0]) / 1024
     assert "kind: robot URDF" in r.stdout
     assert elapsed < CALL_LIMIT_S and peak_mb < MEMORY_LIMIT_MB, (elapsed, peak_mb)
 
@@ -179,9 +195,9 @@ def test_body_spheres_of_a_fine_mesh_stay_within_memory():
     """``body_points="auto"`` (what ``tgo plan`` builds) on the URDF with the finest collision
     mesh of example-robot-data (a 48k-triangle COLLADA base): a child process under 2 GB."""
     path = ROBOTS / "borinot_description/urdf/borinot_flying_arm_2.urdf"
-    code = ("import resource, sys; from tgo import inputs; fitted = inputs.load_robot(sys.argv[1]); "
+    code = ("import sys; from tgo import inputs; fitted = inputs.load_robot(sys.argv[1]); "
             "voxels = inputs.load_robot(sys.argv[1], sphere_options={'fit': 'none'}); "
-            "print(fitted.num_body_points, voxels.num_body_points, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)")
+            "print(fitted.num_body_points, voxels.num_body_points, " + PEAK_KB + " // 1024)")
     r = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     fitted, voxels, peak_mb = map(int, r.stdout.split())
