@@ -1,0 +1,1 @@
+"""Experiment builders behind the Hydra scripts in ``scripts/`` (configs in ``conf/``)."""

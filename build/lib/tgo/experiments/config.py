@@ -1,0 +1,252 @@
+"""Typed schemas of the Hydra experiment configs (``conf/``).
+
+They are registered in Hydra's ConfigStore by :func:`register`, so a bad value or an unknown
+key fails with Hydra's own message. Lengths are in metres.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from pathlib import Path
+from typing import Optional
+
+from ..planner import PlannerConfig, Weights
+
+__all__ = [
+    "PlannerName",
+    "SceneKind",
+    "SigmaName",
+    "GradientName",
+    "StepName",
+    "PlannerGroup",
+    "SceneConfig",
+    "RobotConfig",
+    "WeightsConfig",
+    "OptimizerConfig",
+    "TgoParams",
+    "ChompParams",
+    "PlanarConfig",
+    "HumanConfig",
+    "register",
+    "planner_config",
+    "compose",
+    "CONF_DIR",
+]
+
+
+class PlannerName(enum.Enum):
+    tgo = "tgo"
+    chomp = "chomp"
+
+
+class SceneKind(enum.Enum):
+    early = "early"
+    late = "late"
+    random = "random"
+
+
+class SigmaName(enum.Enum):
+    std = "std"
+    variance = "variance"
+
+
+class GradientName(enum.Enum):
+    exact = "exact"
+    functional = "functional"
+    autograd = "autograd"
+
+
+class StepName(enum.Enum):
+    lm = "lm"
+    covariant = "covariant"
+
+
+class CostScaleName(enum.Enum):
+    raw = "raw"
+    normalized = "normalized"
+
+
+@dataclasses.dataclass
+class PlannerGroup:
+    method: PlannerName = PlannerName.tgo
+
+
+@dataclasses.dataclass
+class SceneConfig:
+    """``early``/``late``: one circle of ``radius`` on the demo mean's EE path at ``phase``,
+    shifted by ``offset``. ``random``: ``trials`` scenes, each with one circle at a uniform
+    phase in ``phase_range`` and an offset drawn uniformly in a disc of radius ``offset_max``,
+    redrawn until the start and goal poses clear it by ``endpoint_clearance``."""
+
+    kind: SceneKind = SceneKind.early
+    phase: float = 0.25
+    radius: float = 0.1
+    offset: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0])
+    trials: int = 100
+    phase_range: list[float] = dataclasses.field(default_factory=lambda: [0.15, 0.85])
+    offset_max: float = 0.03
+    endpoint_clearance: float = 0.05
+
+
+@dataclasses.dataclass
+class RobotConfig:
+    name: str = "planar3"
+
+
+@dataclasses.dataclass
+class WeightsConfig:
+    """θ = [λ_smooth, λ_obs, λ_demo, λ_man] (eq. 10)."""
+
+    smooth: float = 1.0
+    obs: float = 1000.0
+    demo: float = 0.01
+    man: float = 0.0
+
+
+@dataclasses.dataclass
+class OptimizerConfig:
+    """The cost scale, step and stopping settings of :class:`tgo.PlannerConfig` (same names, same
+    meaning)."""
+
+    cost_scale: CostScaleName = CostScaleName.raw
+    step: StepName = StepName.lm
+    iterations: int = 200
+    damping: float = 1.0
+    min_damping: float = 1e-6
+    max_damping: float = 1e10
+    accept_ratio: float = 1e-4
+    step_size: float = 1.0
+    max_step_size: float = 1.0
+    step_growth: float = 2.0
+    backtrack: float = 0.5
+    max_backtracks: int = 12
+    armijo: float = 1e-4
+    tolerance: float = 1e-6
+    gradient_tolerance: float = 1e-4
+    subsamples: int = 4
+    check_resolution: int = 10
+    gradient: GradientName = GradientName.exact
+    limit_iterations: int = 10
+    trials_per_round: int = 1
+    compile: bool = False
+
+
+@dataclasses.dataclass
+class TgoParams:
+    """Eq. 16 margins (ε = margin_scale, floored at min_margin) and eq. 29 metric."""
+
+    margin_scale: float = 1.0
+    sigma: SigmaName = SigmaName.std
+    min_margin: float = 0.03
+    k_w1: float = 1.0
+    k_w2: float = 3.0
+    metric_normalize: bool = True
+    metric_floor: float = 0.01
+
+
+@dataclasses.dataclass
+class ChompParams:
+    margin: float = 0.05
+
+
+@dataclasses.dataclass
+class PlanarConfig:
+    planner: PlannerGroup = dataclasses.field(default_factory=PlannerGroup)
+    scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
+    robot: RobotConfig = dataclasses.field(default_factory=RobotConfig)
+    weights: WeightsConfig = dataclasses.field(default_factory=WeightsConfig)
+    optimizer: OptimizerConfig = dataclasses.field(default_factory=OptimizerConfig)
+    tgo: TgoParams = dataclasses.field(default_factory=TgoParams)
+    chomp: ChompParams = dataclasses.field(default_factory=ChompParams)
+    seed: int = 1
+    device: str = "cpu"
+    dtype: str = "float64"
+    threads: int = 1  # torch intra-op threads; 0 keeps torch's default (parallel sweeps want 1)
+    demos: Optional[str] = None  # .npz of demonstrations; None = the shipped planar set
+    waypoints: int = 60
+    align_smooth: float = 3.0  # Gaussian filter sigma (samples) after DTW alignment; 0 = none
+    cov_floor: float = 0.01  # m, floor of the demos' per-waypoint standard deviation
+    compare: bool = True  # also run the other planner on the same scene(s), for figures and ratios
+    rerun: bool = True
+    figures: bool = True
+
+
+@dataclasses.dataclass
+class HumanConfig(PlanarConfig):
+    """The recorded-human-motion experiment (:mod:`tgo.experiments.human`): the planar settings, the
+    LASA shapes to run, how their drawn paths map into the workspace (m) and the IK rest posture
+    (rad). ``scene`` places one obstacle per shape (kind ``random``, one trial, seed + shape index)."""
+
+    shapes: Optional[list[str]] = None  # LASA shape names; None = all 30
+    samples: int = 100  # points taken from each 1000-sample recording
+    workspace_center: list[float] = dataclasses.field(default_factory=lambda: [0.7, 0.4])
+    workspace_size: float = 0.6  # the longer side of the shape's bounding box, m
+    q_rest: list[float] = dataclasses.field(default_factory=lambda: [-0.3, 1.2, 1.0])
+
+
+def register() -> None:
+    """Register the schemas with Hydra's ConfigStore (idempotent)."""
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(name="planar_schema", node=PlanarConfig)
+    cs.store(name="human_schema", node=HumanConfig)
+    cs.store(group="planner", name="tgo_schema", node=PlannerGroup)
+    cs.store(group="scene", name="scene_schema", node=SceneConfig)
+    cs.store(group="robot", name="robot_schema", node=RobotConfig)
+    cs.store(group="weights", name="weights_schema", node=WeightsConfig)
+
+
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"  # the checkout's conf/ (editable installs)
+
+
+def compose(schema, name: str, groups: dict | None = None, overrides: dict | None = None, conf_dir: Path | None = None):
+    """An experiment config without Hydra's app machinery (e.g. inside another Hydra app):
+    ``conf/<name>.yaml`` with its defaults list resolved (``groups`` picks other options, as
+    ``group=option`` on the command line does), merged onto the typed ``schema`` so unknown keys
+    and bad types fail as they would in Hydra, then ``overrides`` (dotted keys) on top."""
+    from omegaconf import OmegaConf
+
+    conf_dir = Path(conf_dir or CONF_DIR)
+    base = OmegaConf.load(conf_dir / f"{name}.yaml")
+    defaults = base.pop("defaults", [])
+    base.pop("hydra", None)
+    cfg = OmegaConf.structured(schema)
+    groups = dict(groups or {})
+    for entry in defaults:
+        if not isinstance(entry, (dict,)) and not OmegaConf.is_dict(entry):
+            continue  # the schema itself and _self_
+        (group, option), = entry.items()
+        option = groups.pop(group, option)
+        cfg = OmegaConf.merge(cfg, {group: OmegaConf.load(conf_dir / group / f"{option}.yaml")})
+    if groups:
+        raise ValueError(f"config '{name}': unknown config groups {sorted(groups)}")
+    cfg = OmegaConf.merge(cfg, base)
+    for key, value in (overrides or {}).items():
+        OmegaConf.update(cfg, key, value, merge=True)
+    return cfg
+
+
+def _plain(node) -> dict:
+    """A config node (DictConfig or dataclass) as a dict of plain values (enums by value)."""
+    if dataclasses.is_dataclass(node):
+        items = {f.name: getattr(node, f.name) for f in dataclasses.fields(node)}
+    else:
+        from omegaconf import OmegaConf
+
+        items = OmegaConf.to_container(node, resolve=True)
+    return {k: (v.value if isinstance(v, enum.Enum) else v) for k, v in items.items()}
+
+
+def planner_config(cfg, method: str) -> PlannerConfig:
+    """A :class:`tgo.PlannerConfig` for ``method`` from an experiment config (DictConfig or
+    dataclass): the ``optimizer`` and ``tgo`` blocks map one to one onto its fields."""
+    w = cfg.weights
+    return PlannerConfig(
+        method=method,
+        weights=Weights(float(w.smooth), float(w.obs), float(w.demo), float(w.man)),
+        chomp_margin=cfg.chomp.margin,
+        **_plain(cfg.optimizer),
+        **_plain(cfg.tgo),
+    )

@@ -1,0 +1,103 @@
+"""Typed schema of the weight-tuning Hydra app (``conf/tune.yaml``, ``scripts/tune.py``).
+
+:func:`register` stores it in Hydra's ConfigStore as ``tune_schema``, so a bad value or an
+unknown key fails with Hydra's own message. Every ``planner`` field left ``null`` takes the
+avoidance set's own setting (``settings['planner']`` of the ``.npz``), so the tuner plans
+exactly as the expert did unless told otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from typing import Optional
+
+from .config import GradientName, StepName
+
+__all__ = ["SpaceName", "WeightName", "BoundsConfig", "TunePlannerConfig", "TuneConfig", "register", "tuning_config"]
+
+
+class SpaceName(enum.Enum):
+    ee = "ee"
+    joint = "joint"
+
+
+class WeightName(enum.Enum):
+    smooth = "smooth"
+    obs = "obs"
+    demo = "demo"
+    man = "man"
+
+
+@dataclasses.dataclass
+class BoundsConfig:
+    """(lo, hi) of every weight, searched in log10 space (the fixed weight's pair is unused)."""
+
+    smooth: list[float] = dataclasses.field(default_factory=lambda: [0.1, 10.0])
+    obs: list[float] = dataclasses.field(default_factory=lambda: [30.0, 3000.0])
+    demo: list[float] = dataclasses.field(default_factory=lambda: [0.005, 0.5])
+    man: list[float] = dataclasses.field(default_factory=lambda: [0.003, 0.3])
+
+
+@dataclasses.dataclass
+class TunePlannerConfig:
+    """Overrides of the avoidance set's planner settings; null = the set's own value."""
+
+    step: Optional[StepName] = None
+    iterations: Optional[int] = None
+    tolerance: Optional[float] = None
+    gradient_tolerance: Optional[float] = None
+    subsamples: Optional[int] = None
+    gradient: Optional[GradientName] = None
+    max_backtracks: Optional[int] = None
+    compile: Optional[bool] = None  # one compiled graph for the evaluation, reused by every generation
+
+
+@dataclasses.dataclass
+class TuneConfig:
+    dataset: Optional[str] = None  # .npz avoidance set; None = the shipped tgo/data/planar_avoidance.npz
+    space: SpaceName = SpaceName.ee  # distance of eq. 31: end effector (m) or joints (rad)
+    fixed: WeightName = WeightName.smooth
+    fixed_value: float = 1.0
+    bounds: BoundsConfig = dataclasses.field(default_factory=BoundsConfig)
+    popsize: int = 10
+    generations: int = 20
+    sigma0: float = 0.25  # initial CMA-ES step, in units of the normalized log box
+    seed: int = 1  # >= 1 (cma treats 0 as "random")
+    init: Optional[list[float]] = None  # 4 initial weights; None = random in the log box (from seed)
+    penalty: float = 1000.0  # L of a candidate whose plan gives a non-finite L
+    planner: TunePlannerConfig = dataclasses.field(default_factory=TunePlannerConfig)
+    heldout: bool = True  # also evaluate θ̂ and θ* on the held-out scenes
+    checkpoint: Optional[str] = "checkpoint.json"  # relative to the run dir; None = no checkpoint/resume
+    threads: int = 1  # torch intra-op threads; 0 keeps torch's default
+    progress: bool = True
+    rerun: bool = True
+    figures: bool = True
+
+
+def register() -> None:
+    """Register the schema with Hydra's ConfigStore (idempotent)."""
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name="tune_schema", node=TuneConfig)
+
+
+def _value(x):
+    return x.value if isinstance(x, enum.Enum) else x
+
+
+def tuning_config(cfg):
+    """A :class:`tgo.tuning.TuningConfig` from a composed ``TuneConfig`` (DictConfig or dataclass)."""
+    from ..tuning import TuningConfig
+
+    b = cfg.bounds
+    return TuningConfig(
+        fixed=_value(cfg.fixed),
+        fixed_value=float(cfg.fixed_value),
+        bounds={n: [float(x) for x in getattr(b, n)] for n in ("smooth", "obs", "demo", "man")},
+        popsize=int(cfg.popsize),
+        generations=int(cfg.generations),
+        sigma0=float(cfg.sigma0),
+        seed=int(cfg.seed),
+        init="random" if cfg.init is None else [float(x) for x in cfg.init],
+    )
