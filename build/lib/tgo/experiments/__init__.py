@@ -1,1 +1,0 @@
-"""Experiment builders behind the Hydra scripts in ``scripts/`` (configs in ``conf/``)."""
