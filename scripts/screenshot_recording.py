@@ -103,11 +103,13 @@ class DevTools:
         msg, self._buf = self._buf.split(b"\0", 1)
         return json.loads(msg)
 
-    def call(self, method: str, params: dict | None = None, session: str | None = None, timeout: float = 60.0) -> dict:
+    def call(self, method: str, params: dict | None = None, tab: str | None = None, timeout: float = 60.0) -> dict:
+        """One DevTools command; ``tab`` is the id of an attached page (the protocol's key for it
+        is ``sessionId``), None for a browser-wide command."""
         self._next_id += 1
         msg = {"id": self._next_id, "method": method, "params": params or {}}
-        if session:
-            msg["sessionId"] = session
+        if tab:
+            msg["sessionId"] = tab
         os.write(self._to_child, json.dumps(msg).encode() + b"\0")
         deadline = time.monotonic() + timeout
         while True:
@@ -152,14 +154,14 @@ def screenshot(rrd: Path, out: Path, width: int = 1600, height: int = 900, settl
             cdp = DevTools(exe, width, height, profile)
             try:
                 target = cdp.call("Target.createTarget", {"url": "about:blank"})["targetId"]
-                session = cdp.call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
+                tab = cdp.call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
                 cdp.call("Emulation.setDeviceMetricsOverride",
-                         {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False}, session)
-                cdp.call("Page.navigate", {"url": url}, session)
+                         {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False}, tab)
+                cdp.call("Page.navigate", {"url": url}, tab)
                 started = "document.getElementById('the_canvas_id')?.classList.contains('visible') === true"
                 left = lambda: max(deadline - time.monotonic(), 1.0)  # noqa: E731
                 while not cdp.call("Runtime.evaluate", {"expression": started, "returnByValue": True},
-                                   session, timeout=left())["result"].get("value"):
+                                   tab, timeout=left())["result"].get("value"):
                     if time.monotonic() > deadline:
                         raise TimeoutError("the viewer's WebAssembly did not start")
                     time.sleep(0.5)
@@ -168,7 +170,7 @@ def screenshot(rrd: Path, out: Path, width: int = 1600, height: int = 900, settl
                 previous = None
                 while True:
                     time.sleep(interval)
-                    shot = cdp.call("Page.captureScreenshot", {"format": "png"}, session, timeout=left())["data"]
+                    shot = cdp.call("Page.captureScreenshot", {"format": "png"}, tab, timeout=left())["data"]
                     settled = time.monotonic() - t_ready >= settle
                     if settled and shot == previous:
                         _say(f"two equal screenshots {interval:.0f} s apart at {time.monotonic() - t_ready:.0f} s")
