@@ -495,6 +495,22 @@ def _resolve_mesh(filename: str, base_dir, package_dirs) -> Path:
     return path
 
 
+def load_collision_mesh(sh: CollisionShape, base_dir, package_dirs):
+    """The trimesh mesh of a ``mesh`` collision shape, in its own frame with the URDF's scale
+    applied; an unreadable or empty file is a ValueError that names the link and the file."""
+    import trimesh
+
+    path = _resolve_mesh(sh.params["filename"], base_dir, package_dirs)
+    try:
+        mesh = trimesh.load(str(path), force="mesh")
+    except Exception as exc:  # trimesh and its format readers raise many kinds
+        raise ValueError(f"robot: link '{sh.link}': cannot read collision mesh {path} ({type(exc).__name__}: {exc})") from None
+    if not hasattr(mesh, "vertices") or len(mesh.vertices) == 0 or len(getattr(mesh, "faces", ())) == 0:
+        raise ValueError(f"robot: link '{sh.link}': collision mesh {path} holds no triangles")
+    mesh.apply_transform(np.diag([*sh.params["scale"], 1.0]))  # URDF scale, per axis
+    return mesh
+
+
 def _cover_shape(sh: CollisionShape, spacing, box_cells, mesh_pitch, base_dir, package_dirs) -> tuple[np.ndarray, np.ndarray]:
     """Sphere centres (n, 3) in the link frame and radii (n,) covering one collision shape."""
     if sh.kind == "sphere":
@@ -514,17 +530,7 @@ def _cover_shape(sh: CollisionShape, spacing, box_cells, mesh_pitch, base_dir, p
         local = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
         radii = np.full(len(local), 0.5 * float(np.linalg.norm(size / counts)))
     elif sh.kind == "mesh":
-        import trimesh
-
-        path = _resolve_mesh(sh.params["filename"], base_dir, package_dirs)
-        try:
-            mesh = trimesh.load(str(path), force="mesh")
-        except Exception as exc:  # trimesh and its format readers raise many kinds
-            raise ValueError(f"robot: link '{sh.link}': cannot read collision mesh {path} ({type(exc).__name__}: {exc})") from None
-        if not hasattr(mesh, "vertices") or len(mesh.vertices) == 0:
-            raise ValueError(f"robot: link '{sh.link}': collision mesh {path} holds no triangles")
-        mesh.apply_transform(np.diag([*sh.params["scale"], 1.0]))  # URDF scale, per axis
-        local, radii = mesh_spheres(mesh, mesh_pitch)
+        local, radii = mesh_spheres(load_collision_mesh(sh, base_dir, package_dirs), mesh_pitch)
     else:  # pragma: no cover - collision_shapes rejects others
         raise ValueError(f"robot: unsupported collision shape '{sh.kind}'")
     centres = local @ sh.transform[:3, :3].T + sh.transform[:3, 3]

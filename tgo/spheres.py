@@ -50,7 +50,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .robot import BodySpheres, CollisionShape, _resolve_mesh, collision_shapes
+from .robot import BodySpheres, CollisionShape, collision_shapes, load_collision_mesh
 
 __all__ = [
     "DEFAULT_SPHERE_BUDGET",
@@ -281,12 +281,7 @@ def _shape_mesh(sh: CollisionShape, base_dir, package_dirs):
         return trimesh.creation.cylinder(radius=sh.params["radius"], height=sh.params["length"], sections=48)
     if sh.kind == "box":
         return trimesh.creation.box(extents=np.abs(sh.params["size"]))
-    path = _resolve_mesh(sh.params["filename"], base_dir, package_dirs)
-    mesh = trimesh.load(str(path), force="mesh")
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise ValueError(f"robot: link '{sh.link}': mesh '{sh.params['filename']}' has no triangles")
-    mesh.apply_transform(np.diag([*sh.params["scale"], 1.0]))
-    return mesh
+    return load_collision_mesh(sh, base_dir, package_dirs)
 
 
 def link_geometry(urdf: str, base_dir: str | Path | None = None, package_dirs: Mapping[str, str | Path] | None = None,
