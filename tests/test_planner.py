@@ -1,5 +1,6 @@
 """Planning on the planar arm: tgo vs CHOMP on the same code."""
 
+import numpy as np
 import pytest
 import torch
 
@@ -226,7 +227,8 @@ def test_normalized_cost_scale_divides_by_the_demonstrations_own_smoothness():
     init = guide.mean_q.clone()
     assert torch.equal(raw.cost_scales(init, guide), torch.ones(1, 4, dtype=init.dtype))
     scales = norm.cost_scales(init, guide)
-    smooth_of_mean = tgo.SmoothnessCost()(guide.mean_q)  # the term itself, on the mean
+    mean = guide.mean_q[0].numpy()
+    smooth_of_mean = torch.tensor([0.5 * (np.diff(mean, axis=0) ** 2).sum() * (len(mean) - 1)])  # ½∫‖q̇‖²dt, t in [0, 1]
     torch.testing.assert_close(scales[:, 0], 1.0 / smooth_of_mean, rtol=1e-12, atol=0)
     assert scales[0, 2] == 2.0 / robot.task_dim and scales[0, 1] == 1.0 and scales[0, 3] == 1.0
     result = norm.plan(init, scene, guide)

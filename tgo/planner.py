@@ -52,7 +52,7 @@ from .costs import (
 )
 from .robot import Robot
 from .scene import Scene
-from .trajectory import time_step, upsample
+from .trajectory import straight_line, time_step, upsample
 
 __all__ = [
     "Method",
@@ -516,11 +516,8 @@ class Planner:
         scales = init.new_ones(B, T)
         if self.config.cost_scale is CostScale.RAW:
             return scales
-        if guide is not None:
-            ref = 0.5 * torch.diff(guide.mean_q.to(init), dim=1).pow(2).sum((1, 2)) * (init.shape[1] - 1)
-        else:
-            ref = 0.5 * (init[:, -1] - init[:, 0]).pow(2).sum(-1)
-        ref = ref.expand(B)
+        ref_traj = guide.mean_q.to(init) if guide is not None else straight_line(init[:, 0], init[:, -1], init.shape[1])
+        ref = SmoothnessCost()(ref_traj).expand(B)
         # a task that does not move (start = goal, a still mean) keeps the raw smoothness weight
         smooth, demo = self.term_names.index("smooth"), self.term_names.index("demo")
         scales[:, smooth] = torch.where(ref > 1e-12, 1.0 / ref.clamp_min(1e-12), torch.ones_like(ref))
