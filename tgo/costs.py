@@ -410,7 +410,7 @@ class ObstacleCost(CostTerm):
         self.gradient = gradient
         # the cost vanishes beyond the margin: distances are needed exactly only within the largest
         # margin plus the largest body-sphere radius, which lets large point clouds skip far spheres
-        radii = robot.radii(torch.zeros((), dtype=torch.float64))
+        radii = robot.body_radii  # (U,) float64 on the host, no device copy
         reach = (float(margin.max()) if isinstance(margin, Tensor) else float(margin)) + (float(radii.max()) if radii.numel() else 0.0)
         self.scene = scene.broad_phase(reach)
 
