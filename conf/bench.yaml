@@ -3,7 +3,7 @@
 #   python scripts/bench.py quick=true      # reduced sizes and repeats, under a minute
 #   python scripts/bench.py device=cuda dtype=float32
 quick: false
-only: null               # a list of items that stand alone (banded_solve, broad_phase) to run by themselves
+only: null               # a list of items that stand alone (banded_solve, broad_phase, ur5_example) to run by themselves
 device: cpu
 dtype: float64
 threads: 2

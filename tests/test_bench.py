@@ -14,7 +14,8 @@ from tgo.experiments.bench import PkPathRobot, bench_banded, panda_problems
 
 ROOT = Path(__file__).resolve().parents[1]
 ITEMS = ("single_plan", "batched", "pk_ratio", "banded_solve", "block_banded_solve", "kernel_overhead", "convergence",
-         "memory", "bookshelf", "evaluation", "compiled_plans", "broad_phase")
+         "memory", "bookshelf", "evaluation", "compiled_plans", "broad_phase",
+         "ur5_example")
 
 
 def test_pk_path_robot_matches_tgo_kinematics():
@@ -67,6 +68,8 @@ def test_bench_script_writes_every_item(tmp_path):
     floor = data["broad_phase"]["table"]
     assert floor["grid_used"] and floor["grid_cost"] == pytest.approx(floor["plain_cost"], rel=1e-12)
     assert not data["broad_phase"]["cli_clouds"]["grid_used"]  # too compact for the grid to save work
+    ur5 = data["ur5_example"]
+    assert ur5["status"] == "converged" and ur5["collision_free"] and ur5["plan_time_median_s"] > 0
     conv = data["convergence"]
     assert set(conv) == {"planar_early_tgo", "planar_early_chomp", "planar_late_tgo", "planar_late_chomp"}
     for row in conv.values():

@@ -590,6 +590,37 @@ def bench_broad_phase(spec, repeats: int, dtype, device) -> dict:
     return out
 
 
+def bench_ur5_example(repeats: int) -> dict:
+    """The README's UR5 example through ``tgo plan`` with its defaults (the UR5 mesh URDF of
+    example-robot-data, fitted spheres, five CSV demonstrations, a box point cloud, a YAML table
+    and ball): ``plan_time_s`` from ``metrics.json`` per run (the optimizer alone), the median, and
+    the plan's status, clearance and deviation from the demonstrations per third of the motion."""
+    import io
+    import tempfile
+
+    from .. import cli
+    from ..robot import find_example_robot_data
+
+    data = Path(__file__).resolve().parents[1] / "data" / "ur5_example"
+    urdf = find_example_robot_data() / "robots" / "ur_description" / "urdf" / "ur5_robot.urdf"
+    times, metrics = [], None
+    for _ in range(max(1, repeats)):
+        with tempfile.TemporaryDirectory(prefix="tgo-bench-ur5-") as tmp:
+            argv = ["plan", "--robot", str(urdf), "--ee-link", "tool0", "--demos", *sorted(map(str, data.glob("demo_*.csv"))),
+                    "--obstacles", str(data / "scene.yaml"), "--point-cloud", str(data / "box.ply"),
+                    "--out", str(Path(tmp) / "run"), "--quiet"]
+            with contextlib.redirect_stdout(io.StringIO()):
+                code = cli.main(argv)
+            if code != cli.EXIT_OK:
+                return {"exit_code": code}
+            metrics = json.loads((Path(tmp) / "run" / "metrics.json").read_text())
+            times.append(metrics["plan_time_s"])
+    return {"plan_time_s": times, "plan_time_median_s": statistics.median(times), "status": metrics["status"],
+            "iterations": metrics["iterations"], "collision_free": metrics["collision_free"],
+            "min_clearance_m": metrics["min_clearance_m"], "body_spheres": metrics["robot"]["body_spheres"],
+            "ee_deviation_from_mean_m": metrics["ee_deviation_from_mean_m"]}
+
+
 def bench_compiled_plans(cases: dict, repeats: int, device) -> dict:
     """Whole LM plans, eager against ``compile: true`` (after a first, compiling plan), with
     the same statuses and iterations: waypoint-iterations/s of both, and the ratio of the
@@ -664,6 +695,7 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
             "banded_solve": lambda: bench_banded(int(cfg.banded_n), int(cfg.quick_banded_batch if quick else cfg.banded_batch),
                                                  robot.dof, repeats, dtype, device),
             "broad_phase": lambda: bench_broad_phase(cfg.broad_phase, repeats, dtype, device),
+            "ur5_example": lambda: bench_ur5_example(max(1, repeats // 3)),
         }
         unknown = sorted(set(only) - set(alone))
         if unknown:
@@ -736,6 +768,9 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
 
     progress("broad_phase")
     out["broad_phase"] = bench_broad_phase(cfg.broad_phase, repeats, dtype, device)
+
+    progress("ur5_example")
+    out["ur5_example"] = bench_ur5_example(max(1, repeats // 3))
 
     progress("memory")
     big = max(sizes)
@@ -836,6 +871,10 @@ def bookshelf(cfg, robot: Robot, dtype, device, quick: bool) -> dict:
 def summary(result: dict) -> str:
     """A few lines with the headline numbers of a :func:`run` result."""
     lines = []
+    u = result.get("ur5_example")
+    if u and "plan_time_median_s" in u:
+        lines.append(f"ur5 example: plan {u['plan_time_median_s']:.2f} s median of {len(u['plan_time_s'])}, {u['status']} "
+                     f"in {u['iterations']} iterations, collision-free {u['collision_free']}")
     for k, v in result.get("broad_phase", {}).items():
         lines.append(f"broad phase {k} ({v['obstacle_spheres']} spheres): plain {v['plain_ms']:.1f} ms, grid "
                      f"{v['grid_ms']:.1f} ms ({v['grid_over_plain']:.2f}x, grid used: {v['grid_used']})")
