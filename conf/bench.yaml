@@ -1,9 +1,9 @@
 # Speed benchmarks (fast batched planning). Writes bench.json (one key per item, units in the keys).
 #   python scripts/bench.py                 # full run, CPU
-#   python scripts/bench.py quick=true      # reduced sizes and repeats, under a minute
+#   python scripts/bench.py quick=true      # reduced sizes and repeats, a few minutes
 #   python scripts/bench.py device=cuda dtype=float32
 quick: false
-only: null               # a list of items that stand alone (banded_solve, broad_phase, ur5_example) to run by themselves
+only: null               # a list of items that stand alone (banded_solve, broad_phase, ur5_example, urdf_info) to run by themselves
 device: cpu
 dtype: float64
 threads: 2

@@ -58,7 +58,7 @@ optimizer:
 
 tgo:
   margin_scale: 1.0
-  sigma: std
+  spread: std
   min_margin: 0.03
   k_w1: 1.0
   k_w2: 3.0

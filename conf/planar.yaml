@@ -47,7 +47,7 @@ optimizer:
 
 tgo:
   margin_scale: 1.0      # ε of eq. 16
-  sigma: std             # std | variance: how σ^max is read from the covariance (eqs. 16, 29)
+  spread: std            # std | variance: how σ^max is read from the covariance (eqs. 16, 29)
   min_margin: 0.03       # m
   k_w1: 1.0              # eq. 29
   k_w2: 3.0

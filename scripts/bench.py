@@ -1,7 +1,7 @@
 """Speed benchmarks of tgo (Hydra app, ``conf/bench.yaml``); logic in :mod:`tgo.experiments.bench`.
 
     python scripts/bench.py                  # writes bench.json
-    python scripts/bench.py quick=true       # a reduced run in under a minute
+    python scripts/bench.py quick=true       # a reduced run (6-10 min measured on 2 shared CPU cores, torch 2.13 CPU, float64)
     python scripts/bench.py device=cuda dtype=float32 out=bench_cuda.json
 
 Every item runs in this one process (the memory item also starts one fresh process); quote

@@ -12,11 +12,11 @@ deviation_<scene>.png, costs.png and, for the benchmark, summary.json.
 from pathlib import Path
 
 import hydra
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from tgo.experiments.disentangle import run
 from tgo.experiments.disentangle_config import register
+from tgo.experiments.runner import hydra_run
 
 register()
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
@@ -24,9 +24,7 @@ CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
 @hydra.main(version_base="1.3", config_path=CONF, config_name="disentangle")
 def main(cfg: DictConfig) -> None:
-    out = Path(HydraConfig.get().runtime.output_dir)
-    metrics = run(cfg, out)
-    print(f"[disentangle] wrote {out} (total {metrics['total_wall_time_s']:.1f} s)")
+    hydra_run(run, cfg, "disentangle")
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 For each scene, the can position and the obstacle layout are read from conf/panda_scene/<scene>.yaml;
 the demonstrations are conditioned on the can (with the experiment's default settings) and the
-obstacles are placed relative to the predicted TCP path (tgo.experiments.disentangle.scene_obstacles):
+obstacles are placed relative to the predicted TCP path (tgo.experiments.disentangle_clouds.scene_obstacles):
 `mid` puts a box where it cuts the loop half-way round, `end` a bottle and a box beside the
 retreat. The surfaces of the can and of the obstacles are sampled every 6 mm with 1.5 mm of
 Gaussian noise, as a depth camera would see them, and written as binary PLY files, with a JSON
@@ -21,7 +21,10 @@ from pathlib import Path
 import torch
 import yaml
 
-from tgo.experiments import disentangle as D
+from tgo.experiments.disentangle import fit_model
+from tgo.experiments.disentangle_clouds import scene_clouds
+from tgo.experiments.disentangle_demos import load_demos
+from tgo.experiments.disentangle_scenes import SCENE_DIR
 from tgo.experiments.disentangle_config import DisentangleConfig
 from tgo.pointcloud import save_point_cloud
 from tgo.robot import Robot
@@ -34,18 +37,18 @@ OBSTACLE_COLOR = (40, 170, 60)
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", nargs="+", default=["mid", "end"])
-    ap.add_argument("--out", type=Path, default=ROOT / "tgo" / "data" / D.SCENE_DIR)
+    ap.add_argument("--out", type=Path, default=ROOT / "tgo" / "data" / SCENE_DIR)
     ap.add_argument("--seed", type=int, default=3)
     args = ap.parse_args()
     torch.set_num_threads(1)
     cfg = DisentangleConfig()
     robot = Robot.builtin("panda", finger_opening=cfg.finger_opening)
-    demos = D.load_demos()
+    demos = load_demos()
     for i, name in enumerate(args.scenes):
         spec = yaml.safe_load((ROOT / "conf" / "panda_scene" / f"{name}.yaml").read_text())
-        guide = D.fit_guide(demos, robot, [spec["can"]], cfg.waypoints, cfg.align_smooth, cfg.bandwidth, cfg.cov_floor,
+        model = fit_model(demos, robot, [spec["can"]], cfg.waypoints, cfg.align_smooth, cfg.bandwidth, cfg.cov_floor,
                             cfg.align_features)
-        can, obs, info = D.scene_clouds(spec["kind"], spec["can"], guide.cond.mean_ee[0].numpy(), guide.loop,
+        can, obs, info = scene_clouds(spec["kind"], spec["can"], model.cond.mean_ee[0].numpy(), model.loop,
                                         spec.get("layout"), seed=args.seed + i)
         save_point_cloud(args.out / spec["can_cloud"], can.astype("float32"), [CAN_COLOR] * len(can))
         save_point_cloud(args.out / spec["obstacle_cloud"], obs.astype("float32"), [OBSTACLE_COLOR] * len(obs))

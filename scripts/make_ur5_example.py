@@ -22,7 +22,8 @@ import torch
 import yaml
 
 from tgo.pointcloud import save_point_cloud
-from tgo.robot import Robot, find_example_robot_data
+from tgo.robot import Robot
+from tgo.packages import find_example_robot_data
 
 OUT = Path(__file__).resolve().parents[1] / "tgo" / "data" / "ur5_example"
 JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"]
@@ -56,7 +57,7 @@ def main() -> None:
     rng = np.random.default_rng(7)
     OUT.mkdir(parents=True, exist_ok=True)
     urdf = find_example_robot_data() / "robots" / "ur_description" / "urdf" / "ur5_robot.urdf"
-    robot = Robot.from_urdf(urdf, end_effector="tool0", body_points=None)
+    robot = Robot.from_urdf(urdf, end_effector="tool0", body_spheres=None)
     t = np.linspace(0.0, DURATION, SAMPLES)
     demos = [demonstration(rng) for _ in range(5)]
     for i, q in enumerate(demos, 1):

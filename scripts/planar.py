@@ -8,11 +8,11 @@
 from pathlib import Path
 
 import hydra
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from tgo.experiments.config import register
 from tgo.experiments.planar import run
+from tgo.experiments.runner import hydra_run
 
 register()
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
@@ -20,9 +20,7 @@ CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
 @hydra.main(version_base="1.3", config_path=CONF, config_name="planar")
 def main(cfg: DictConfig) -> None:
-    out = Path(HydraConfig.get().runtime.output_dir)
-    metrics = run(cfg, out)
-    print(f"[planar] wrote {out} (total {metrics['total_wall_time_s']:.1f} s)")
+    hydra_run(run, cfg, "planar")
 
 
 if __name__ == "__main__":

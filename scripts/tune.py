@@ -36,8 +36,10 @@ from omegaconf import DictConfig
 
 import tgo
 from tgo.experiments.tune_config import register, tuning_config
-from tgo.planner import TERM_NAMES
-from tgo.tuning import AvoidanceSet, Objective, tune
+from tgo.planner_config import TERM_NAMES
+from tgo.avoidance import AvoidanceSet
+from tgo.tuning import tune
+from tgo.tuning_objective import Objective
 
 register()
 CONF = str(Path(__file__).resolve().parents[1] / "conf")

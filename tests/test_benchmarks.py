@@ -16,10 +16,9 @@ from tgo.benchmarks import (
     BenchmarkProblem,
     immobile_spheres,
     load_motionbenchmaker,
-    quaternion_matrix,
-    straight_line,
     without_immobile_spheres,
 )
+from tgo.world import quaternion_matrix
 
 BOOKSHELF = Path(os.environ.get("TGO_MOTIONBENCHMAKER", tgo.data_path("motionbenchmaker/bookshelf_small_panda.yaml")))
 needs_bookshelf = pytest.mark.skipif(not BOOKSHELF.is_file(), reason=f"{BOOKSHELF} not found")
@@ -158,7 +157,7 @@ def test_immobile_spheres_and_start_clearance(bookshelf):
     assert {panda.body.links[i] for i in np.flatnonzero(mask)} <= {"panda_link1", "panda_link2"}
     assert all(mask[i] for i, l in enumerate(panda.body.links) if l == "panda_link1")
     robot = without_immobile_spheres(panda)
-    assert robot.num_body_points == panda.num_body_points - int(mask.sum())
+    assert robot.num_body_spheres == panda.num_body_spheres - int(mask.sum())
     q = torch.stack([p.start for p in problems])[:, None].expand(-1, 3, -1).contiguous()
     scene = tgo.Scene.stack([p.scene for p in problems])
     free_full, _ = tgo.collision_check(panda, scene, q)
@@ -259,13 +258,3 @@ def test_errors(tmp_path):
         load_motionbenchmaker(tmp_path / "evil.yaml")
 
 
-def test_straight_line():
-    a = torch.tensor([0.0, 1.0, -1.0], dtype=torch.float64)
-    b = torch.tensor([1.0, 1.0, 1.0], dtype=torch.float64)
-    t = straight_line(a, b, 5)
-    assert t.shape == (1, 5, 3) and t.dtype == torch.float64
-    assert torch.equal(t[0, 0], a) and torch.equal(t[0, -1], b)
-    assert torch.allclose(t[0, 2], 0.5 * (a + b))
-    assert torch.allclose(torch.diff(t[0], dim=0), ((b - a) / 4).expand(4, 3))
-    with pytest.raises(ValueError, match="same shape|one shape"):
-        straight_line(a, b[:2], 5)

@@ -10,7 +10,7 @@ import torch
 
 import tgo
 from tgo import broadphase
-from tgo import planner as planner_module
+from tgo import evaluation as evaluation_module
 
 from common import PLANAR_WEIGHTS, planar_guide
 
@@ -140,6 +140,6 @@ def test_the_grid_search_is_one_graph():
     lam = planner._weights(None, 1, init)
     terms = planner.build_terms(scene, guide, init, lam)
     assert "cell_slots" in terms[1].scene.primitives["sphere"]
-    ex = torch._dynamo.explain(planner_module._evaluate)(planner, init, terms, lam, 2)
+    ex = torch._dynamo.explain(evaluation_module._evaluate)(planner, init, terms, lam, 2)
     assert ex.graph_break_count == 0, [b.reason for b in ex.break_reasons]
     assert ex.graph_count == 1

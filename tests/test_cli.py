@@ -23,7 +23,8 @@ import yaml
 
 import tgo
 from tgo import cli
-from tgo.recording import read_blueprint, read_recording
+from tgo.blueprint import read_blueprint
+from tgo.recording import read_recording
 
 CORPUS = Path(__file__).parent / "corpus"
 CASES = yaml.safe_load((CORPUS / "cases.yaml").read_text())["cases"]

@@ -10,8 +10,8 @@ import pytest
 import torch
 
 import tgo
-from tgo import planner as planner_module
-from tgo.costs import CostTerm, TermEvaluation
+from tgo import evaluation as evaluation_module
+from tgo.cost_term import CostTerm, TermEvaluation
 from tgo.experiments.bench import panda_problems
 
 from common import PLANAR_WEIGHTS, obstacle_on_mean, planar_guide
@@ -37,7 +37,7 @@ def _explain(planner, init, scene, guide, order):
     lam = planner._weights(None, B, init)
     terms = planner.build_terms(scene, guide, init, lam)
     traj = init + 0.01 * torch.sin(torch.arange(init.numel(), dtype=init.dtype)).reshape(init.shape)
-    return torch._dynamo.explain(planner_module._evaluate)(planner, traj, terms, lam, order)
+    return torch._dynamo.explain(evaluation_module._evaluate)(planner, traj, terms, lam, order)
 
 
 @pytest.mark.parametrize("order", [0, 1, 2])
@@ -49,8 +49,8 @@ def test_the_evaluation_is_one_graph(case, order):
         args = _planar("chomp", gradient="functional")
     elif case == "panda_chomp":
         args = _panda()
-    else:  # enough obstacle spheres for the point-cloud search (tgo.scene.EXACT_SPHERES)
-        args = _panda(obstacles=tgo.scene.EXACT_SPHERES + 4)
+    else:  # enough obstacle spheres for the point-cloud search (tgo.signed_distance.EXACT_SPHERES)
+        args = _panda(obstacles=tgo.signed_distance.EXACT_SPHERES + 4)
     ex = _explain(*args, order)
     reasons = [b.reason for b in ex.break_reasons]
     assert ex.graph_break_count == 0, reasons
@@ -141,7 +141,7 @@ def test_compiled_evaluation_equals_eager(case, order):
     traj[:, 0], traj[:, -1] = init[:, 0], init[:, -1]
     lam = planner._weights(None, B, traj)
     terms = planner.build_terms(scene, guide, traj, lam)
-    fn = planner_module.compiled_evaluation(planner, "cpu")
+    fn = evaluation_module.compiled_evaluation(planner, "cpu")
     ref = planner.evaluate(traj, terms, lam, order)
     for sub in (traj, traj[:2]):  # a second batch size: reused (dynamic), not wrong
         n = sub.shape[0]
@@ -176,8 +176,8 @@ def test_without_a_working_compiler_plans_eagerly_with_one_warning(monkeypatch):
 
     planner, init, scene, guide = _planar(iterations=3)
     eager = planner.plan(init, scene, guide)
-    monkeypatch.setattr(planner_module, "_COMPILED", {})
-    monkeypatch.setattr(planner_module, "_COMPILE_FAILED", set())
+    monkeypatch.setattr(evaluation_module, "_COMPILED", {})
+    monkeypatch.setattr(evaluation_module, "_COMPILE_FAILED", set())
     torch._dynamo.reset()
     compiled = tgo.Planner(planner.robot, dataclasses.replace(planner.config, compile=True))
     # inductor's own patch, undone on exit (monkeypatch would delete the setting: cpp is a class)

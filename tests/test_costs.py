@@ -5,6 +5,7 @@ import torch
 
 import tgo
 from tgo.costs import local_collision_cost
+import planar_arm
 from common import BATCH_SIZES, MIXED_URDF, generator, smooth_trajectory
 
 
@@ -90,7 +91,7 @@ def obstacle_case(robot, N, subsamples, gradient="functional"):
     centre = x[0, N // 2] + torch.tensor([0.1, 0.1], dtype=torch.float64)
     scene = tgo.Scene.spheres(centre[None], torch.tensor([0.1], dtype=torch.float64))
     cost = tgo.ObstacleCost(robot, scene, margin=0.03, subsamples=subsamples, gradient=gradient)
-    xb, _ = robot.body_points(traj)
+    xb, _ = robot.body_spheres(traj)
     d = scene.signed_distance(xb)[0] - robot.body_radii
     assert d[:, 0].min() > 0.03 and d[:, -1].min() > 0.03 and d.min() < 0  # penetrates mid-motion
     return cost, traj
@@ -109,9 +110,9 @@ def test_obstacle_gradient_converges_with_resolution(robot, subsamples):
 
 def test_obstacle_margin_tensor_and_cost_value(robot):
     """A per-waypoint margin tensor equal to a constant gives the constant-margin cost, and
-    the cost is zero when every body point is farther than its margin."""
+    the cost is zero when every body sphere is farther than its margin."""
     cost, traj = obstacle_case(robot, 60, 2)
-    U = robot.num_body_points
+    U = robot.num_body_spheres
     tensor_cost = tgo.ObstacleCost(robot, cost.scene, torch.full((1, 60, U), 0.03, dtype=torch.float64), 2)
     assert torch.allclose(cost(traj), tensor_cost(traj), rtol=1e-12)
     far = tgo.ObstacleCost(robot, tgo.Scene.spheres(torch.tensor([[5.0, 5.0]]), torch.tensor([0.1])), 0.03, 2)
@@ -120,7 +121,7 @@ def test_obstacle_margin_tensor_and_cost_value(robot):
 
 def test_manipulability_gradient_in_null_space(robot):
     traj = smooth_trajectory(25, 3)
-    cost = tgo.ManipulabilityCost(robot, project=True)
+    cost = tgo.ManipulabilityCost(robot, gradient="functional")
     g = cost.functional_gradient(traj)
     _, J = robot.end_effector(traj)
     Jg = (J @ g[..., None]).squeeze(-1)
@@ -132,12 +133,14 @@ def test_manipulability_gradient_in_null_space(robot):
     assert torch.allclose(interior(g), interior((null @ raw[..., None]).squeeze(-1)), atol=1e-12)
 
 
-def test_manipulability_value_closed_form(robot):
-    """For the planar arm √det(JJᵀ) is |l1 l2 sin q2 + ...|; check against the dense formula."""
-    traj = smooth_trajectory(9)
-    _, J = robot.end_effector(traj)
-    expected = -torch.sqrt(torch.det(J @ J.transpose(-1, -2))).sum(1) / 8
-    assert torch.allclose(tgo.ManipulabilityCost(robot)(traj), expected, rtol=1e-9)
+@pytest.mark.parametrize("B", BATCH_SIZES)
+def test_manipulability_value_equals_the_planar_closed_form(robot, B):
+    """c_man = −Σ√det(JJᵀ)·dt against the planar arm's closed form (Cauchy–Binet over the 2×2
+    minors l1 l2 sin q2 + l1 l3 sin(q2+q3), ...), on trajectories through many arm shapes."""
+    traj = random_trajectory(robot, B, 9, seed=B)
+    expected = torch.as_tensor(planar_arm.manipulability_cost(traj.numpy()))
+    assert expected.abs().min() > 0.1  # away from singular shapes
+    torch.testing.assert_close(tgo.ManipulabilityCost(robot)(traj), expected, rtol=1e-9, atol=0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -237,5 +240,5 @@ def test_unknown_gradient_modes_are_errors(robot):
     scene = tgo.Scene.spheres(torch.tensor([[1.0, 0.0]]), torch.tensor([0.1]))
     with pytest.raises(ValueError, match="expected gradient in"):
         tgo.ObstacleCost(robot, scene, 0.03, 1, gradient="fd")
-    with pytest.raises(ValueError, match="expected gradient 'analytic' or 'autograd'"):
+    with pytest.raises(ValueError, match=r"expected gradient in \['exact', 'functional', 'autograd'\]"):
         tgo.ManipulabilityCost(robot, gradient="fd")

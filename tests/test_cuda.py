@@ -7,7 +7,7 @@ import torch
 
 import tgo
 from tgo.banded import BandedCholesky
-from tgo.planner import metric_band
+from tgo.metric import metric_band
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 
@@ -15,7 +15,7 @@ pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUD
 def test_kinematics_and_vjp_on_cuda_equal_cpu():
     robot = tgo.Robot.builtin("panda")
     q = robot.lower + (robot.upper - robot.lower) * torch.rand(500, 7, dtype=torch.float64)
-    g = torch.randn(500, robot.num_body_points + 1, 3, dtype=torch.float64)
+    g = torch.randn(500, robot.num_body_spheres + 1, 3, dtype=torch.float64)
     cpu = robot.kinematics(q)
     gpu = robot.kinematics(q.cuda())
     assert gpu.positions.is_cuda
@@ -35,7 +35,7 @@ def test_banded_solve_on_cuda_equals_cpu():
 
 @pytest.mark.parametrize("gradient,trials", [("functional", 1), ("exact", 1), ("exact", 3)])
 def test_planar_plan_on_cuda_equals_cpu(gradient, trials):
-    from tgo.tuning import AvoidanceSet
+    from tgo.avoidance import AvoidanceSet
 
     data = AvoidanceSet.load(tgo.data_path("planar_avoidance.npz"))
     robot = tgo.Robot.builtin(data.robot)
@@ -66,7 +66,7 @@ def test_compiled_evaluation_on_cuda_equals_eager_across_replays():
     """compile: true on CUDA: one graph captured as a CUDA graph (mode="reduce-overhead"); its
     outputs are copies, so a result survives the next replay."""
     from common import PLANAR_WEIGHTS, obstacle_on_mean, planar_guide
-    from tgo.planner import compiled_evaluation
+    from tgo.evaluation import compiled_evaluation
 
     robot, guide = planar_guide()
     scene = obstacle_on_mean(guide, 0.5).to(device="cuda")

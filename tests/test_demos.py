@@ -92,6 +92,12 @@ def test_malformed_contexts(ctx, match):
         Demonstrations([np.zeros((10, 3)), np.zeros((11, 3))], contexts=ctx)
 
 
+def test_nonfinite_context_names_demo_and_entry():
+    ctx = np.array([[0.0, 1.0], [2.0, np.nan]])
+    with pytest.raises(ValueError, match=r"contexts: expected finite values, got nan for demo 1 \(entry 1\)"):
+        Demonstrations([np.zeros((10, 3)), np.zeros((11, 3))], contexts=ctx)
+
+
 def test_names_and_metadata_validation():
     t = [np.zeros((5, 2)), np.ones((5, 2))]
     with pytest.raises(ValueError, match="expected 2 names"):

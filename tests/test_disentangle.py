@@ -14,13 +14,19 @@ import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from hydra.errors import ConfigCompositionException
-from omegaconf.errors import ValidationError
+from hydra.errors import ConfigCompositionException, MissingConfigException
+from omegaconf.errors import ConfigAttributeError, ValidationError
 
 import tgo
-from tgo.experiments import disentangle as D
+from tgo.experiments.disentangle import DemonstrationModel, fit_model, run
+from tgo.experiments.disentangle_demos import (CAN_HEIGHT, DEMO_HOME, LOOP_CLEARANCE, LOOP_RADIUS, demo_task_path, load_demos,
+                                               make_demos, track_poses)
+from tgo.experiments.disentangle_scenes import build_scene, estimate_can_position, load_scene_files
+from tgo.experiments.metrics import phase_masks, winding_turns
 from tgo.experiments.disentangle_config import register
-from tgo.recording import read_blueprint, read_recording
+from tgo.blueprint import read_blueprint
+from tgo.recording import read_recording
+from config_errors import assert_composition_fails
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(ROOT / "conf")
@@ -39,14 +45,14 @@ def panda():
 
 @pytest.fixture(scope="module")
 def demos():
-    return D.load_demos()
+    return load_demos()
 
 
 @pytest.fixture(scope="module")
-def guide(demos, panda):
+def model(demos, panda):
     """The default pipeline (relative DTW, N = 64) conditioned on scene mid's can; condition
-    ``guide.dist`` on other cans (the alignment does not depend on the context)."""
-    return D.fit_guide(demos, panda, [[0.5, 0.02, 0.015]], waypoints=64)
+    ``model.dist`` on other cans (the alignment does not depend on the context)."""
+    return fit_model(demos, panda, [[0.5, 0.02, 0.015]], waypoints=64)
 
 
 def composed(overrides):
@@ -59,7 +65,7 @@ def test_shipped_demonstrations(demos, panda):
     assert len(set(demos.lengths)) > 4  # durations differ: DTW has work to do
     meta = demos.metadata
     assert meta["robot"] == "panda" and len(meta["loop_start"]) == 8 and meta["ik_max_error_m"] < 1e-4
-    home = torch.tensor(D.DEMO_HOME, dtype=torch.float64)
+    home = torch.tensor(DEMO_HOME, dtype=torch.float64)
     for q, c, ls, le in zip(demos.trajectories, demos.contexts, meta["loop_start"], meta["loop_end"]):
         q = torch.as_tensor(np.array(q))
         assert torch.allclose(q[0], home, atol=1e-6)
@@ -67,21 +73,21 @@ def test_shipped_demonstrations(demos, panda):
         assert (q.diff(dim=0).abs().max() < 0.1)  # continuous joint trajectories (warm-started IK)
         x = panda.end_effector(q)[0]
         loop = x[ls:le]
-        turns = D.winding_turns(loop[None], torch.tensor(c[None, :2]))
+        turns = winding_turns(loop[None], torch.tensor(c[None, :2]))
         assert abs(float(turns) - 1.0) < 0.02  # one counter-clockwise loop around the can axis
         r = (loop[:, :2] - torch.tensor(c[:2])).norm(dim=-1)
-        assert (r - D.LOOP_RADIUS).abs().max() < 0.015
-        assert float((loop[:, 2] - (c[2] + D.CAN_HEIGHT + D.LOOP_CLEARANCE)).abs().max()) < 0.015
+        assert (r - LOOP_RADIUS).abs().max() < 0.015
+        assert float((loop[:, 2] - (c[2] + CAN_HEIGHT + LOOP_CLEARANCE)).abs().max()) < 0.015
 
 
 def test_generator_is_seeded_and_ik_tracks_the_path(panda):
-    a, b = D.make_demos(num=2, seed=11, robot=panda), D.make_demos(num=2, seed=11, robot=panda)
+    a, b = make_demos(num=2, seed=11, robot=panda), make_demos(num=2, seed=11, robot=panda)
     for qa, qb in zip(a.trajectories, b.trajectories):
         assert np.array_equal(qa, qb)
-    path, ls, le = D.demo_task_path([0.5, 0.0, 0.02], np.random.default_rng(0), panda.end_effector(torch.tensor(D.DEMO_HOME))[0].numpy(), 120)
+    path, ls, le = demo_task_path([0.5, 0.0, 0.02], np.random.default_rng(0), panda.end_effector(torch.tensor(DEMO_HOME))[0].numpy(), 120)
     assert 0 < ls < le < 120 and path.shape == (120, 3)
-    R = panda.link_frames(torch.tensor(D.DEMO_HOME))["panda_hand_tcp"][:3, :3].numpy()
-    q, err = D.track_poses(panda, path, R, D.DEMO_HOME)
+    R = panda.link_frames(torch.tensor(DEMO_HOME))["panda_hand_tcp"][:3, :3].numpy()
+    q, err = track_poses(panda, path, R, DEMO_HOME)
     assert err < 1e-4
     frames = panda.link_frames(torch.as_tensor(q))["panda_hand_tcp"]
     assert (frames[:, :3, :3] - torch.as_tensor(R)).abs().max() < 1e-4  # the hand keeps pointing down
@@ -97,11 +103,11 @@ def test_shipped_demonstrations_are_reproduced_by_the_script(demos, tmp_path):
     assert np.array_equal(demos.contexts, again.contexts)
 
 
-def test_conditional_spread_is_small_in_the_loop_and_large_at_the_end(guide, panda):
-    cond = guide.dist.condition(torch.tensor([[0.5, 0.02, 0.015], [0.47, -0.06, 0.03]], dtype=torch.float64))
-    g = D.Guide(guide.demos, guide.dist, cond, guide.loop)
+def test_conditional_spread_is_small_in_the_loop_and_large_at_the_end(model, panda):
+    cond = model.dist.condition(torch.tensor([[0.5, 0.02, 0.015], [0.47, -0.06, 0.03]], dtype=torch.float64))
+    g = DemonstrationModel(model.demos, model.dist, cond, model.loop)
     assert g.cond.mean_q.shape == (2, 64, 7)
-    masks = D.phase_masks(64, g.loop)
+    masks = phase_masks(64, g.loop)
     std = g.cond.cov_ee_raw.diagonal(dim1=-2, dim2=-1).amax(-1).sqrt()  # (B, N)
     assert float(std[:, masks["loop"]].max()) < 0.006
     assert float(std[:, -1].min()) > 0.04
@@ -110,19 +116,19 @@ def test_conditional_spread_is_small_in_the_loop_and_large_at_the_end(guide, pan
     for b, c in enumerate(([0.5, 0.02], [0.47, -0.06])):
         loop = g.cond.mean_ee[b, masks["loop"]]
         r = (loop[:, :2] - torch.tensor(c, dtype=torch.float64)).norm(dim=-1)
-        assert (r - D.LOOP_RADIUS).abs().max() < 0.02
+        assert (r - LOOP_RADIUS).abs().max() < 0.02
     # the joint-space prediction reaches the predicted end
     end = panda.end_effector(g.cond.mean_q[:, -1])[0]
     assert float((end - g.cond.mean_ee[:, -1]).norm(dim=-1).max()) < 0.05
 
 
-def test_relative_dtw_keeps_the_loop_that_joint_dtw_warps(demos, panda, guide):
+def test_relative_dtw_keeps_the_loop_that_joint_dtw_warps(demos, panda, model):
     """DTW on joint trajectories matches offset loops (different cans) at the wrong phases, and the
     prediction's loop shrinks; DTW on the TCP path relative to the can keeps it."""
     out = {}
     for features in ("relative", "joints"):
-        g = guide if features == "relative" else D.fit_guide(demos, panda, [[0.5, 0.02, 0.015]], waypoints=64, features=features)
-        loop = D.phase_masks(64, g.loop)["loop"]
+        g = model if features == "relative" else fit_model(demos, panda, [[0.5, 0.02, 0.015]], waypoints=64, features=features)
+        loop = phase_masks(64, g.loop)["loop"]
         radius = (g.cond.mean_ee[0, loop, :2] - torch.tensor([0.5, 0.02], dtype=torch.float64)).norm(dim=-1)
         std = g.cond.cov_ee_raw[0, loop].diagonal(dim1=-2, dim2=-1).amax(-1).sqrt()
         out[features] = (float(radius.min()), float(std.max()))
@@ -135,28 +141,28 @@ def test_winding_metric():
     t = torch.linspace(0, 1, 200, dtype=torch.float64)
     axis = torch.tensor([[0.5, 0.1]], dtype=torch.float64)
     circle = torch.stack([0.5 + 0.1 * torch.cos(2 * math.pi * t), 0.1 + 0.1 * torch.sin(2 * math.pi * t), t], -1)[None]
-    assert abs(float(D.winding_turns(circle, axis)) - 1.0) < 1e-9
-    assert abs(float(D.winding_turns(circle.flip(1), axis)) + 1.0) < 1e-9
+    assert abs(float(winding_turns(circle, axis)) - 1.0) < 1e-9
+    assert abs(float(winding_turns(circle.flip(1), axis)) + 1.0) < 1e-9
     half = circle[:, :100]
-    assert abs(float(D.winding_turns(half, axis)) - 99 / 199) < 1e-9
+    assert abs(float(winding_turns(half, axis)) - 99 / 199) < 1e-9
     line = torch.stack([0.3 + 0.4 * t, torch.full_like(t, 0.3), t], -1)[None]  # passes beside the axis
-    assert abs(float(D.winding_turns(line, axis))) < 0.4
+    assert abs(float(winding_turns(line, axis))) < 0.4
 
 
-def test_shipped_scenes(panda, guide):
+def test_shipped_scenes(panda, model):
     for name in ("mid", "end"):
         cfg = composed([f"panda_scene={name}"])
-        can, obs = D.load_scene_files(cfg.panda_scene.can_cloud, cfg.panda_scene.obstacle_cloud)
+        can, obs = load_scene_files(cfg.panda_scene.can_cloud, cfg.panda_scene.obstacle_cloud)
         assert len(can) > 500 and len(obs) > 1000
-        assert np.allclose(D.estimate_can_position(can), cfg.panda_scene.can, atol=0.006)  # the "Kinect" context
-        sd = D.build_scene(can, obs, 0.02)
+        assert np.allclose(estimate_can_position(can), cfg.panda_scene.can, atol=0.006)  # the "Kinect" context
+        sd = build_scene(can, obs, 0.02)
         d, _ = sd.scene.signed_distance(torch.as_tensor(np.concatenate([can, obs]))[None])
         assert (d <= 0).all()  # the sphere sets cover the clouds
-        g = D.Guide(guide.demos, guide.dist, guide.dist.condition(torch.tensor([list(cfg.panda_scene.can)], dtype=torch.float64)), guide.loop)
+        g = DemonstrationModel(model.demos, model.dist, model.dist.condition(torch.tensor([list(cfg.panda_scene.can)], dtype=torch.float64)), model.loop)
         free, clearance = tgo.collision_check(panda, sd.scene, g.cond.mean_q)
         assert not bool(free) and float(clearance) < -0.02  # the prediction collides: avoiding is needed
         ends = g.cond.mean_q[0, [0, -1]]
-        assert D.endpoint_clearance(panda, sd.scene, ends) > 0.03  # but start and goal are free
+        assert float(tgo.configuration_clearance(panda, sd.scene, ends[None]).min()) > 0.03  # but start and goal are free
         x = panda.kinematics(g.cond.mean_q, validate=False).positions[0, :, 1:]
         dd, _ = sd.scene.signed_distance(x[None])
         hit = ((dd[0] - panda.radii(x)).amin(-1) < 0).numpy()  # where along the motion the prediction collides
@@ -174,20 +180,22 @@ def test_every_config_choice_composes(planner, scene):
     assert cfg.planner.method.value == planner and cfg.panda_scene.kind.value == scene
 
 
-@pytest.mark.parametrize("override, error", [
-    ("panda_scene.kind=middle", ValidationError),
-    ("optimizer.iterations=lots", ValidationError),
-    ("no_such_key=1", ValidationError),
-    ("panda_scene=nowhere", ConfigCompositionException),
+@pytest.mark.parametrize("override, error, message, cause, cause_message", [
+    ("panda_scene.kind=middle", ConfigCompositionException, "Error merging override panda_scene.kind=middle",
+     ValidationError, r"Invalid value 'middle', expected one of \[mid, end, random\]"),
+    ("optimizer.iterations=lots", ConfigCompositionException, "Error merging override optimizer.iterations=lots",
+     ValidationError, "Value 'lots' of type 'str' could not be converted to Integer"),
+    ("no_such_key=1", ConfigCompositionException, "Could not override 'no_such_key'",
+     ConfigAttributeError, "Key 'no_such_key' not in 'DisentangleConfig'"),
+    ("panda_scene=nowhere", MissingConfigException, "Could not find 'panda_scene/nowhere'", None, None),
 ])
-def test_bad_config_values_fail_clearly(override, error):
-    with pytest.raises((error, ConfigCompositionException)):
-        composed([override])
+def test_bad_config_values_fail_clearly(override, error, message, cause, cause_message):
+    assert_composition_fails(composed, override, error, message, cause, cause_message)
 
 
 def test_random_benchmark_mode_runs_small(tmp_path):
     cfg = composed(["panda_scene=random", "panda_scene.trials=2", "panda_scene.batch=1", "rerun=false", "figures=false", *TINY])
-    metrics = D.run(cfg, tmp_path, progress=False)
+    metrics = run(cfg, tmp_path, progress=False)
     assert (TASK_KEYS | PLANAR_KEYS) <= set(metrics)
     assert len(metrics["success"]) == 2 and metrics["layouts"] == ["mid", "end"]
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -227,9 +235,9 @@ def test_script_end_to_end_writes_its_outputs(tmp_path):
 def test_tgo_succeeds_in_both_scenes(tmp_path, scene):
     """tgo succeeds (winding, collision-free, within limits, end error) at the shipped settings; it
     deviates less than CHOMP over the loop in the mid scene and mostly near the end in the end
-    scene (about 15-40 s each)."""
+    scene (about 8-12 s each, measured on 2 shared CPU cores, torch 2.13 CPU, float64)."""
     cfg = composed([f"panda_scene={scene}", "rerun=false", "figures=false"])
-    m = D.run(cfg, tmp_path, progress=False)
+    m = run(cfg, tmp_path, progress=False)
     chomp = m["comparison"]["chomp"]
     assert m["success"] and m["winding_turns"] >= 0.9 and m["collision_free"]
     if scene == "mid":
@@ -242,6 +250,6 @@ def test_tgo_succeeds_in_both_scenes(tmp_path, scene):
 def test_shipped_scene_clouds_are_reproduced_by_the_script(tmp_path):
     subprocess.run([sys.executable, str(ROOT / "scripts" / "make_panda_scenes.py"), "--out", str(tmp_path)], check=True, timeout=600)
     for name in ("mid_can.ply", "mid_obstacles.ply", "end_can.ply", "end_obstacles.ply"):
-        shipped = D.load_scene_files(name, name)[0]
-        again = D.load_scene_files(tmp_path / name, tmp_path / name)[0]
+        shipped = load_scene_files(name, name)[0]
+        again = load_scene_files(tmp_path / name, tmp_path / name)[0]
         assert shipped.shape == again.shape and np.abs(shipped - again).max() < 1e-6, name

@@ -14,14 +14,14 @@ from tgo.demos import Demonstrations
 from tgo.distribution import FLOOR_METHODS, ConditionalDistribution, TrajectoryDistribution
 
 LINKS = (1.0, 0.8, 0.6)
-# body points: (link index, fraction along the link)
+# body spheres: (link index, fraction along the link)
 POINTS = ((0, 0.5), (0, 1.0), (1, 0.5), (1, 1.0), (2, 0.5))
 
 
 class PlanarArm:
     """A planar serial arm (P = 2) with revolute joints, analytic FK and Jacobians in torch.
 
-    Body point (k, a) sits at fraction a along link k; the end effector is the tip of the last link.
+    Body sphere (k, a) sits at fraction a along link k; the end effector is the tip of the last link.
     """
 
     def __init__(self, links=LINKS, points=POINTS, name="fake_planar3"):
@@ -29,7 +29,7 @@ class PlanarArm:
         self.points = tuple(points)
         self.dof = len(self.links)
         self.task_dim = 2
-        self.num_body_points = len(self.points)
+        self.num_body_spheres = len(self.points)
         self.name = name
         self.calls = 0
 
@@ -54,7 +54,7 @@ class PlanarArm:
         x, J = self._fk(q, self._coeffs(q, self.dof - 1, 1.0)[None])
         return x[..., 0, :], J[..., 0, :, :]
 
-    def body_points(self, q):
+    def body_spheres(self, q):
         self.calls += 1
         C = torch.stack([self._coeffs(q, k, a) for k, a in self.points])  # (U, D)
         return self._fk(q, C)
@@ -101,9 +101,9 @@ def np_conditional(X: np.ndarray, C: np.ndarray, s: np.ndarray, w: np.ndarray | 
 
 
 def np_cond_all(q, C, s, w, ridge=0.0):
-    """Conditional means/covs for EE, body points and q at every step (numpy loops)."""
+    """Conditional means/covs for EE, body spheres and q at every step (numpy loops)."""
     x_ee, x_body = np_fk(q)
-    M, N, U = q.shape[0], q.shape[1], x_body.shape[2]
+    N, U = q.shape[1], x_body.shape[2]
     out = dict(mean_ee=np.zeros((N, 2)), cov_ee=np.zeros((N, 2, 2)), mean_body=np.zeros((N, U, 2)),
                cov_body=np.zeros((N, U, 2, 2)), mean_q=np.zeros((N, q.shape[2])))
     for t in range(N):
@@ -143,14 +143,14 @@ def test_fk_samples_match_numpy(robot):
     np.testing.assert_allclose(npy(d.x_ee), x_ee, rtol=0, atol=1e-13)
     np.testing.assert_allclose(npy(d.x_body), x_body, rtol=0, atol=1e-13)
     np.testing.assert_array_equal(npy(d.q), q)
-    assert (d.num_demos, d.num_steps, d.dof, d.task_dim, d.num_body_points, d.context_dim) == (12, 20, 3, 2, 5, 2)
+    assert (d.num_demos, d.num_steps, d.dof, d.task_dim, d.num_body_spheres, d.context_dim) == (12, 20, 3, 2, 5, 2)
 
 
 def test_fake_robot_jacobian_matches_autograd(robot):
     q = torch.randn(4, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
-    _, J = robot.body_points(q)
+    _, J = robot.body_spheres(q)
     # configurations are independent, so d(sum_b x_b)/dq_b is the Jacobian of sample b
-    Jad = torch.autograd.functional.jacobian(lambda z: robot.body_points(z)[0].sum(0), q)  # (U, 2, 4, 3)
+    Jad = torch.autograd.functional.jacobian(lambda z: robot.body_spheres(z)[0].sum(0), q)  # (U, 2, 4, 3)
     np.testing.assert_allclose(npy(J), npy(Jad.permute(2, 0, 1, 3)), atol=1e-12)
     _, Je = robot.end_effector(q)
     Jad_e = torch.autograd.functional.jacobian(lambda z: robot.end_effector(z)[0].sum(0), q)  # (2, 4, 3)
@@ -166,7 +166,7 @@ def test_unconditioned_equals_sample_moments(robot, with_contexts):
     x_ee, x_body = np_fk(q)
     M, N = q.shape[:2]
     assert c.batch_size == 1 and c.context is None
-    np.testing.assert_allclose(npy(c.weights), np.full((1, M), 1 / M), rtol=1e-15)
+    np.testing.assert_allclose(npy(c.kernel_weights), np.full((1, M), 1 / M), rtol=1e-15)
     np.testing.assert_allclose(npy(c.mean_ee[0]), x_ee.mean(0), atol=1e-13)
     np.testing.assert_allclose(npy(c.mean_body[0]), x_body.mean(0), atol=1e-13)
     np.testing.assert_allclose(npy(c.mean_q[0]), q.mean(0), atol=1e-13)
@@ -180,7 +180,7 @@ def test_huge_bandwidth_gives_equal_weights(robot):
     q, C = make_demos()
     d = TrajectoryDistribution(robot, tens(q), tens(C), bandwidth=1e12)
     c = d.condition(tens([0.3, -0.2]))
-    np.testing.assert_allclose(npy(c.weights), np.full((1, 12), 1 / 12), rtol=1e-10)
+    np.testing.assert_allclose(npy(c.kernel_weights), np.full((1, 12), 1 / 12), rtol=1e-10)
 
 
 # ---------------------------------------------------------------------- conditioning
@@ -208,7 +208,7 @@ def test_condition_finite_bandwidth_equals_weighted_closed_form(robot, h):
     c = d.condition(tens(s))
     w = np.exp(-((C - s) ** 2).sum(1) / h)  # eq. 3
     assert w.max() / w.min() > 2.0  # the weights really differ
-    np.testing.assert_allclose(npy(c.weights[0]), w / w.sum(), rtol=1e-12)
+    np.testing.assert_allclose(npy(c.kernel_weights[0]), w / w.sum(), rtol=1e-12)
     g = np_cond_all(q, C, s, w)
     np.testing.assert_allclose(npy(c.mean_ee[0]), g["mean_ee"], atol=1e-11)
     np.testing.assert_allclose(npy(c.cov_ee_raw[0]), g["cov_ee"], atol=1e-11)
@@ -244,9 +244,9 @@ def test_far_context_is_finite(robot, ridge, h):
     farther = C.mean(0) + 1e4 * direction
     c = d.condition(tens(np.stack([far, farther])))
     for name in ("mean_ee", "cov_ee", "prec_ee", "mean_body", "cov_body", "var_max_ee", "var_max_body",
-                 "mean_q", "weights", "cov_ee_raw", "cov_body_raw"):
+                 "mean_q", "kernel_weights", "cov_ee_raw", "cov_body_raw"):
         assert torch.isfinite(getattr(c, name)).all(), name
-    np.testing.assert_allclose(npy(c.weights.sum(-1)), [1.0, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(npy(c.kernel_weights.sum(-1)), [1.0, 1.0], rtol=1e-12)
     assert torch.linalg.cholesky_ex(c.cov_ee)[1].eq(0).all()
     assert torch.linalg.cholesky_ex(c.cov_body)[1].eq(0).all()
 
@@ -260,24 +260,45 @@ def floor_demos(M=6, N=15, seed=1):
     return q, rng.uniform(-1, 1, size=(M, 2))
 
 
+def eigenvalues_2x2(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(λ+, λ−) of symmetric 2×2 matrices (..., 2, 2) in closed form: m ± r with m = (a + c)/2,
+    r = √(((a − c)/2)² + b²)."""
+    a, b, c = A[..., 0, 0], A[..., 0, 1], A[..., 1, 1]
+    m, r = (a + c) / 2, np.hypot((a - c) / 2, b)
+    return m + r, m - r
+
+
+def clip_2x2(A: np.ndarray, floor2: float) -> np.ndarray:
+    """The eigenvalues of symmetric 2×2 matrices clamped from below at floor2, in closed form
+    with the spectral projectors P± = ±(A − λ∓ I)/(λ+ − λ−) of Sylvester's formula (no
+    eigensolver); matrices whose eigenvalues both reach floor2 are kept as they are."""
+    hi, lo = eigenvalues_2x2(A)
+    eye = np.eye(2)
+    split = (hi - lo > 0)[..., None, None]
+    gap = np.where(split, (hi - lo)[..., None, None], 1.0)
+    P_hi = (A - lo[..., None, None] * eye) / gap
+    P_lo = (hi[..., None, None] * eye - A) / gap
+    out = np.maximum(hi, floor2)[..., None, None] * P_hi + np.maximum(lo, floor2)[..., None, None] * P_lo
+    out = np.where(split, out, np.maximum(hi, floor2)[..., None, None] * eye)  # A = λI
+    return np.where((lo >= floor2)[..., None, None], A, out)
+
+
 @pytest.mark.parametrize("M", [2, 6])
-def test_clip_floor(robot, M):
+def test_clip_floor_equals_the_closed_form_2x2_clip(robot, M):
+    """floor_method="clip" on the conditional covariances equals the closed-form clip, and the
+    matrices whose eigenvalues all reach cov_floor² come back bit for bit."""
     q, C = floor_demos(M=M)
     floor = 0.01
     d = TrajectoryDistribution(robot, tens(q), tens(C), cov_floor=floor, floor_method="clip")
     for c in (d.condition(None), d.condition(tens(C[0] + 0.1))):
         for raw, reg in ((npy(c.cov_ee_raw), npy(c.cov_ee)), (npy(c.cov_body_raw), npy(c.cov_body))):
             raw, reg = raw.reshape(-1, 2, 2), reg.reshape(-1, 2, 2)
-            assert np.linalg.eigvalsh(reg).min() >= floor**2 - 1e-12
-            ev_raw, V = np.linalg.eigh(raw)
-            above = ev_raw.min(-1) >= floor**2
-            below = ~above
-            assert below.any()
+            np.testing.assert_allclose(reg, clip_2x2(raw, floor**2), rtol=0, atol=1e-14)
+            above = eigenvalues_2x2(raw)[1] >= floor**2
+            assert (~above).any()
             np.testing.assert_array_equal(reg[above], raw[above])  # untouched
-            golden = V @ (np.maximum(ev_raw, floor**2)[..., None] * np.swapaxes(V, -1, -2))
-            np.testing.assert_allclose(reg[below], golden[below], atol=1e-12)
         if M == 6:
-            assert (np.linalg.eigvalsh(npy(c.cov_body_raw).reshape(-1, 2, 2)).min(-1) >= floor**2).any()
+            assert (eigenvalues_2x2(npy(c.cov_body_raw))[1] >= floor**2).any()  # both cases occur
     # the first step: every demo at the same configuration -> exactly floor^2 I
     c = d.condition(None)
     np.testing.assert_allclose(npy(c.cov_ee[0, 0]), floor**2 * np.eye(2), atol=1e-15)
@@ -315,7 +336,7 @@ def test_batched_equals_single_calls(robot):
     singles = [d.condition(S[b]) for b in range(4)]
     shapes = dict(mean_ee=(4, 20, 2), cov_ee=(4, 20, 2, 2), prec_ee=(4, 20, 2, 2), mean_body=(4, 20, 5, 2),
                   cov_body=(4, 20, 5, 2, 2), var_max_ee=(4, 20), var_max_body=(4, 20, 5), mean_q=(4, 20, 3),
-                  weights=(4, 12), cov_ee_raw=(4, 20, 2, 2), cov_body_raw=(4, 20, 5, 2, 2), context=(4, 2))
+                  kernel_weights=(4, 12), cov_ee_raw=(4, 20, 2, 2), cov_body_raw=(4, 20, 5, 2, 2), context=(4, 2))
     joined = ConditionalDistribution.cat(singles)
     for name, shape in shapes.items():
         assert tuple(getattr(batch, name).shape) == shape, name

@@ -8,7 +8,41 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-RUNNABLE = ["tgo", "tgo.planner", "tgo.robot", "tgo.scene", "tgo.costs", "tgo.trajectory", "tgo.demos", "tgo.banded", "tgo.ik", "tgo.spheres"]
+RUNNABLE = [  # the modules whose docstring example is self-contained
+    "tgo",
+    "tgo.band_storage",
+    "tgo.banded",
+    "tgo.benchmarks",
+    "tgo.blueprint",
+    "tgo.body_spheres",
+    "tgo.clearance",
+    "tgo.cost_term",
+    "tgo.costs",
+    "tgo.demos",
+    "tgo.drawing",
+    "tgo.ik",
+    "tgo.inputs.files",
+    "tgo.inputs.robots",
+    "tgo.kinematic_state",
+    "tgo.kinematics",
+    "tgo.link_geometry",
+    "tgo.metric",
+    "tgo.multistart",
+    "tgo.packages",
+    "tgo.planner",
+    "tgo.pointcloud",
+    "tgo.prefix_scan",
+    "tgo.primitive_covers",
+    "tgo.rerun_stream",
+    "tgo.robot",
+    "tgo.scene",
+    "tgo.signed_distance",
+    "tgo.sphere_fitting",
+    "tgo.spheres",
+    "tgo.trajectory",
+    "tgo.urdf",
+    "tgo.world",
+]
 
 
 def test_readme_library_example(tmp_path, monkeypatch):
@@ -46,3 +80,21 @@ def test_module_docstring_example(module, tmp_path, monkeypatch):
     ns: dict = {}
     for code in blocks:
         exec(code, ns)
+
+
+def test_readme_api_table_names_exactly_tgo_all():
+    """The README's public API table names every entry of ``tgo.__all__``, and no other top-level
+    name of the package (a planted extra row or a name dropped from ``__all__`` fails)."""
+    import tgo
+
+    text = (ROOT / "README.md").read_text()
+    table = re.search(r"Public API \(`tgo.__all__`.*?\n\n(\|.*?)\n\n", text, re.S).group(1)
+    first_column = [row.split(" | ")[0] for row in table.splitlines()[2:]]
+    named = set()
+    for cell in first_column:
+        for span in re.findall(r"`([^`]+)`", cell):
+            match = re.match(r"(?:tgo\.)?([A-Za-z_]\w*)", span)
+            name = match.group(1) if match else ""
+            if hasattr(tgo, name) and not isinstance(getattr(tgo, name), type(tgo)):
+                named.add(name)
+    assert named == set(tgo.__all__)

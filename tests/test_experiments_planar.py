@@ -9,12 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
-from hydra.errors import ConfigCompositionException
-from omegaconf.errors import ValidationError
+from hydra.errors import ConfigCompositionException, MissingConfigException
+from omegaconf.errors import ConfigAttributeError, ValidationError
 
 from tgo.experiments.config import register
 from tgo.experiments.planar import run
-from tgo.recording import read_blueprint, read_recording
+from tgo.blueprint import read_blueprint
+from tgo.recording import read_recording
+from config_errors import assert_composition_fails
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(ROOT / "conf")
@@ -50,19 +52,23 @@ def test_every_group_choice_composes_and_runs(tmp_path, planner, scene):
 
 
 @pytest.mark.parametrize(
-    "override, error",
+    "override, error, message, cause, cause_message",
     [
-        ("optimizer.iterations=lots", ValidationError),
-        ("scene.kind=middle", ValidationError),
-        ("planner.method=rrt", ValidationError),
-        ("no_such_key=1", ValidationError),
-        ("optimizer.no_such_setting=1", ValidationError),
-        ("scene=nowhere", ConfigCompositionException),
+        ("optimizer.iterations=lots", ConfigCompositionException, "Error merging override optimizer.iterations=lots",
+         ValidationError, "Value 'lots' of type 'str' could not be converted to Integer"),
+        ("scene.kind=middle", ConfigCompositionException, "Error merging override scene.kind=middle",
+         ValidationError, r"Invalid value 'middle', expected one of \[early, late, random\]"),
+        ("planner.method=rrt", ConfigCompositionException, "Error merging override planner.method=rrt",
+         ValidationError, r"Invalid value 'rrt', expected one of \[tgo, chomp\]"),
+        ("no_such_key=1", ConfigCompositionException, "Could not override 'no_such_key'",
+         ConfigAttributeError, "Key 'no_such_key' not in 'PlanarConfig'"),
+        ("optimizer.no_such_setting=1", ConfigCompositionException, "Could not override 'optimizer.no_such_setting'",
+         ConfigAttributeError, "Key 'no_such_setting' not in 'OptimizerConfig'"),
+        ("scene=nowhere", MissingConfigException, "Could not find 'scene/nowhere'", None, None),
     ],
 )
-def test_bad_config_values_fail_clearly(override, error):
-    with pytest.raises((error, ConfigCompositionException)):
-        composed([override])
+def test_bad_config_values_fail_clearly(override, error, message, cause, cause_message):
+    assert_composition_fails(composed, override, error, message, cause, cause_message)
 
 
 def run_script(args, cwd):
@@ -124,7 +130,7 @@ def test_every_planner_setting_is_reachable_from_the_hydra_blocks():
     import dataclasses
 
     from tgo.experiments.config import ChompParams, OptimizerConfig, TgoParams
-    from tgo.planner import PlannerConfig
+    from tgo.planner_config import PlannerConfig
 
     hydra_fields = {f.name for c in (OptimizerConfig, TgoParams) for f in dataclasses.fields(c)}
     hydra_fields |= {"method", "weights", "chomp_margin"}  # planner group, weights group, chomp.margin

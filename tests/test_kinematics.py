@@ -158,7 +158,7 @@ def _cases():
     out = []
     for name in ("planar3", "panda"):
         r = _robot(name)
-        out.append((name, r._urdf, r.lower, r.upper))
+        out.append((name, r.urdf, r.lower, r.upper))
     chain = pk.build_chain_from_urdf(BRANCHED_URDF)
     lo, hi = (torch.tensor(v, dtype=torch.float64) for v in chain.get_joint_limits())
     lo, hi = torch.where(torch.isfinite(lo), lo, -math.pi), torch.where(torch.isfinite(hi), hi, math.pi)
@@ -398,7 +398,7 @@ def test_zero_dof_tree():
 
 @pytest.mark.slow
 def test_compile_matches_eager():
-    urdf = _robot("panda")._urdf
+    urdf = _robot("panda").urdf
     eager, compiled = KinematicTree.from_urdf(urdf), KinematicTree.from_urdf(urdf, compile=True)
     for Bf, dtype in ((64, torch.float64), (5, torch.float64)):
         q = _random_q(_robot("panda").lower, _robot("panda").upper, Bf, seed=6, dtype=dtype)

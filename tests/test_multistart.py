@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import tgo
-from tgo.benchmarks import straight_line
+from tgo.trajectory import straight_line
 from tgo.multistart import multistart_initial, plan_multistart, smooth_perturbations
 from common import PLANAR_WEIGHTS, generator, obstacle_on_mean, planar_guide
 
@@ -185,7 +185,7 @@ def test_anytime_rounds_stop_at_the_first_feasible_seed(trap):
     res = plan_multistart(planner, init.expand(2, -1, -1), two, seeds=6, scale=0.5, generator=generator(0), check_every=10)
     assert res.all is None and res.iterations_run == 10 < planner.config.iterations
     assert bool(res.feasible[1]) and bool(res.feasible[0]) == bool(multi.feasible[0])
-    ok = (tgo.planner.collision_check(robot, two, res.trajectory)[0]) & robot.within_limits(res.trajectory).all(-1)
+    ok = (tgo.collision_check(robot, two, res.trajectory)[0]) & robot.within_limits(res.trajectory).all(-1)
     assert torch.equal(ok, res.feasible)
     with pytest.raises(ValueError, match="check_every >= 1"):
         plan_multistart(planner, init, scene, seeds=2, check_every=0)

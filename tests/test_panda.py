@@ -4,7 +4,6 @@ static links left out, YAML overrides, and joint fixing."""
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
@@ -13,7 +12,10 @@ import trimesh
 
 import pytorch_kinematics as pk
 import tgo
-from tgo.robot import BodySpheres, collision_shapes, find_example_robot_data, fix_joints, panda_urdf_path, rpy_matrix
+from tgo.body_spheres import BodySpheres
+from tgo.urdf import collision_shapes, fix_joints, rpy_matrix
+from tgo.packages import find_example_robot_data
+from tgo.robot import panda_urdf_path
 
 ARM_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 
@@ -36,7 +38,7 @@ def test_builtin_panda_description(panda):
     assert panda.static_links == ("panda_link0",)
     assert "panda_link0" not in panda.body.links  # the base cannot move: no obstacle cost
     assert {"panda_link1", "panda_hand", "panda_leftfinger", "panda_rightfinger"} <= set(panda.body.links)
-    assert 40 <= panda.num_body_points <= 120
+    assert 40 <= panda.num_body_spheres <= 120
     assert tgo.Robot.builtin("planar3").dof == 3  # the planar builtin is unchanged
 
 
@@ -55,7 +57,7 @@ def test_fk_matches_pytorch_kinematics_on_the_original_urdf(panda):
         assert torch.allclose(ours[link], ref[link].get_matrix(), atol=1e-6), link
     x, _ = panda.end_effector(q)
     assert torch.allclose(x, ref["panda_hand_tcp"].get_matrix()[:, :3, 3], atol=1e-6)
-    xb, _ = panda.body_points(q)
+    xb, _ = panda.body_spheres(q)
     for u, (link, off) in enumerate(zip(panda.body.links, panda.body.offsets)):
         T = ref[link].get_matrix()
         expected = (T[:, :3, :3] @ torch.as_tensor(off)[:, None]).squeeze(-1) + T[:, :3, 3]
@@ -63,7 +65,7 @@ def test_fk_matches_pytorch_kinematics_on_the_original_urdf(panda):
 
 
 def test_jacobian_matches_pytorch_kinematics(panda):
-    serial = pk.build_serial_chain_from_urdf(panda._urdf, "panda_hand_tcp").to(dtype=torch.float64)
+    serial = pk.build_serial_chain_from_urdf(panda.urdf, "panda_hand_tcp").to(dtype=torch.float64)
     q = random_q(panda, 8, seed=1)
     _, J = panda.end_effector(q)
     assert (J - serial.jacobian(q)[:, :3]).abs().max() <= 1e-6
@@ -133,9 +135,9 @@ def test_boxes_cylinders_and_spheres_of_any_urdf_are_covered(tmp_path):
         assert _uncovered(_sample_shape(sh, 4000, rng), spheres, sh.link) <= 1e-9, sh.kind
     path = tmp_path / "b.urdf"
     path.write_text(BOX_URDF)
-    robot = tgo.Robot.from_urdf(path, "ee", body_points="auto")  # the box's link gets fitted spheres
+    robot = tgo.Robot.from_urdf(path, "ee", body_spheres="auto")  # the box's link gets fitted spheres
     fitted = robot.sphere_fit.body
-    assert robot.num_body_points == len(fitted.links) < len(spheres.links) and set(robot.body.links) == {"arm"}
+    assert robot.num_body_spheres == len(fitted.links) < len(spheres.links) and set(robot.body.links) == {"arm"}
 
 
 def test_mesh_collision_shapes_are_covered_through_trimesh():
@@ -162,13 +164,13 @@ def test_mesh_collision_shapes_are_covered_through_trimesh():
 def test_yaml_overrides(tmp_path, panda):
     per_link = tmp_path / "per_link.yaml"
     per_link.write_text("panda_hand:\n  - {offset: [0, 0, 0.03], radius: 0.12}\n")
-    r = tgo.Robot.builtin("panda", body_points=per_link)
+    r = tgo.Robot.builtin("panda", body_spheres=per_link)
     assert r.body.links.count("panda_hand") == 1 and r.body.radii[r.body.links.index("panda_hand")] == 0.12
-    assert r.num_body_points == panda.num_body_points - panda.body.links.count("panda_hand") + 1
+    assert r.num_body_spheres == panda.num_body_spheres - panda.body.links.count("panda_hand") + 1
     full = tmp_path / "full.yaml"
-    full.write_text("body_points:\n  - {link: panda_link0, offset: [0, 0, 0], radius: 0.1}\n"
+    full.write_text("body_spheres:\n  - {link: panda_link0, offset: [0, 0, 0], radius: 0.1}\n"
                     "  - {link: panda_link4, start: [0, 0, -0.1], end: [0, 0, 0.1], count: 3, radius: 0.09}\n")
-    r = tgo.Robot.builtin("panda", body_points=full)
+    r = tgo.Robot.builtin("panda", body_spheres=full)
     assert r.body.links == ("panda_link4",) * 3  # the base sphere is left out: panda_link0 cannot move
     assert BodySpheres.load(per_link).to_spec() == {"panda_hand": [{"offset": [0.0, 0.0, 0.03], "radius": 0.12}]}
 
@@ -193,7 +195,7 @@ def test_missing_example_robot_data_fails_clearly(monkeypatch, tmp_path):
     import site
     import sysconfig
 
-    import tgo.robot as robot_mod
+    import tgo.packages as packages_mod
 
     def no_dist(name):
         raise importlib.metadata.PackageNotFoundError(name)
@@ -203,6 +205,6 @@ def test_missing_example_robot_data_fails_clearly(monkeypatch, tmp_path):
     monkeypatch.setattr(sysconfig, "get_paths", lambda: {})
     monkeypatch.setattr(site, "getsitepackages", lambda: [])
     monkeypatch.setattr(site, "getusersitepackages", lambda: str(tmp_path))
-    monkeypatch.setattr(robot_mod.sys, "path", [str(tmp_path)])
+    monkeypatch.setattr(packages_mod.sys, "path", [str(tmp_path)])
     with pytest.raises(ValueError, match="pip install example-robot-data"):
         tgo.Robot.builtin("panda")

@@ -22,7 +22,7 @@ from tgo.experiments.peer import (
 )
 from tgo.experiments.planar import build_problems
 from tgo.metrics import smoothness
-from tgo.planner import collision_check
+from tgo.collision_check import collision_check
 
 
 def _problem(scene):
@@ -44,7 +44,7 @@ def test_pyroki_body_spheres_are_tgos():
     q = torch.cat([q, torch.zeros(1, robot.dof, dtype=torch.float64)])
     want = robot.kinematics(q).positions[:, 1:].numpy()  # (6, U, 2), tgo's body spheres
     got = pyroki_body_centers(model, q.numpy())
-    assert got.shape == want.shape == (6, robot.num_body_points, 2)
+    assert got.shape == want.shape == (6, robot.num_body_spheres, 2)
     np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
     radii = np.asarray(model.collision.coll.radius)[model.sphere_index]
     np.testing.assert_allclose(radii, robot.body_radii.numpy(), atol=1e-12, rtol=0)

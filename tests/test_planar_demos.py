@@ -23,7 +23,8 @@ def test_shipped_set_is_reproducible_from_the_script():
     made = load_script().make_demos(seed=shipped.metadata["seed"])
     assert shipped.num_demos == 10 and len(set(shipped.lengths)) > 1  # durations differ: DTW has work
     for a, b in zip(shipped.trajectories, made.trajectories):
-        assert np.array_equal(a, b)
+        # to round-off: numpy releases may differ in the last bit of their transcendental functions
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-14)
 
 
 def test_spread_is_large_early_and_small_at_the_end():

@@ -5,7 +5,9 @@ import pytest
 import torch
 
 import tgo
-from tgo.planner import metric_band
+from tgo.banded import BandedCholesky
+from tgo.metric import metric_band, metric_weights
+import planar_arm
 from common import PLANAR_WEIGHTS, obstacle_on_mean, planar_guide
 
 
@@ -39,7 +41,7 @@ def early_plans(setup):
 
 @pytest.mark.parametrize("which", ["early", "late"])
 @pytest.mark.parametrize("method", ["tgo", "chomp"])
-def test_plans_are_feasible(setup, early_plans, late_plans, which, method):
+def test_plans_are_feasible_and_converged(setup, early_plans, late_plans, which, method):
     robot, guide = setup
     res = (early_plans if which == "early" else late_plans)[method]
     init_free, _ = tgo.collision_check(robot, obstacle_on_mean(guide, 0.25 if which == "early" else 0.8), guide.mean_q)
@@ -52,7 +54,9 @@ def test_plans_are_feasible(setup, early_plans, late_plans, which, method):
     assert torch.all(res.trajectory >= lo) and torch.all(res.trajectory <= hi)
     # the line search only accepts decreasing steps: the cost history never goes up
     assert torch.all(torch.diff(res.cost, dim=1) <= 0)
-    assert res.converged.item()  # converged within the iteration budget
+    # ended by the convergence criterion, not by a stall or the iteration cap
+    assert res.status_names == ["converged"] and res.converged.item()
+    assert 0 < res.iterations.item() < tgo.PlannerConfig().iterations
     assert torch.isfinite(res.trajectory).all()
 
 
@@ -72,7 +76,7 @@ def test_metric_keeps_low_variance_phase_rigid(setup):
     robot, guide = setup
     N = guide.mean_ee.shape[1]
     sigma = guide.var_max_ee.sqrt()
-    w = tgo.metric_weights(sigma, 1.0, 3.0)
+    w = metric_weights(sigma, 1.0, 3.0)
     assert w.min() > 0 and w.max() <= 1.0
     assert w[0, sigma[0].argmin()] > w[0, sigma[0].argmax()]  # rigid where σ is small
     k = int(sigma[0].argmax()) - 1  # interior index of the highest-variance waypoint
@@ -80,23 +84,34 @@ def test_metric_keeps_low_variance_phase_rigid(setup):
     e[0, k] = 1.0
     reach = {}
     for name, wt in (("tgo", w), ("chomp", torch.ones_like(w))):
-        resp = tgo.BandedCholesky(metric_band(wt, N)).solve(e)[0, :, 0]
+        resp = BandedCholesky(metric_band(wt, N)).solve(e)[0, :, 0]
         assert resp.abs().argmax() == k
         reach[name] = (resp[2 * N // 3 - 1 :].abs().max() / resp[k]).item()
     assert reach["tgo"] < 0.5 * reach["chomp"], reach
 
 
-def test_batched_equals_one_by_one(setup):
+@pytest.mark.parametrize("step", ["lm", "covariant"])
+@pytest.mark.parametrize("method", ["tgo", "chomp"])
+def test_batch_plans_equal_one_at_a_time_plans(setup, method, step):
+    """Per-problem scenes and weights, and problems that stop at different passes, do not couple
+    the problems of a batch: each plans as it does alone, to round-off, with either step."""
     robot, guide = setup
-    phases = (0.2, 0.45, 0.8)
-    scenes = [obstacle_on_mean(guide, p) for p in phases]
-    weights = torch.tensor([[1.0, 1000.0, 0.1, 0.0], [1.0, 500.0, 0.2, 0.0], [1.0, 1000.0, 0.05, 0.0]], dtype=torch.float64)
-    planner = tgo.Planner(robot, config("tgo", iterations=40))
-    batch = planner.plan(guide.mean_q.expand(3, -1, -1), tgo.Scene.stack(scenes), guide, weights)
+    far = tgo.Scene.spheres(torch.tensor([[5.0, 5.0]], dtype=torch.float64), torch.tensor([0.1], dtype=torch.float64))
+    scenes = [obstacle_on_mean(guide, p) for p in (0.2, 0.45, 0.8)] + [far]
+    init = guide.mean_q.expand(4, -1, -1)
+    weights = torch.tensor([[1.0, 1000.0, 0.1, 0.0], [1.0, 30.0, 0.0, 0.0], [2.0, 300.0, 0.05, 0.01], [1.0, 1000.0, 0.1, 0.0]],
+                           dtype=torch.float64)
+    planner = tgo.Planner(robot, config(method, step=step, iterations=40))
+    batch = planner.plan(init, tgo.Scene.stack(scenes), guide, weights)
+    if step == "lm":  # the problems stop at different iterations (covariant ones all run to the cap)
+        assert len(set(batch.iterations.tolist())) > 1
     for i, scene in enumerate(scenes):
-        single = planner.plan(guide.mean_q, scene, guide, weights[i])
-        assert (batch.trajectory[i] - single.trajectory[0]).abs().max() <= 1e-6
-        assert batch.iterations[i] == single.iterations[0]
+        alone = planner.plan(init[i : i + 1], scene, guide, weights[i])
+        # batched and single BLAS calls round differently: 1e-9 rad is far below any planning effect
+        assert (batch.trajectory[i] - alone.trajectory[0]).abs().max() <= 1e-9
+        assert abs(float(batch.cost[i, -1] - alone.cost[0, -1])) <= 1e-9 * abs(float(alone.cost[0, -1]))
+        assert batch.iterations[i] == alone.iterations[0] and batch.status[i] == alone.status[0]
+        assert bool(batch.collision_free[i]) == bool(alone.collision_free[0])
 
 
 def test_autograd_gradient_source_agrees(setup):
@@ -123,13 +138,21 @@ def test_joint_limits_are_corrected_covariantly(setup):
     assert torch.equal(out[:, 0], traj[:, 0]) and torch.equal(out[:, -1], traj[:, -1])
 
 
-def test_manipulability_term_runs(setup):
+def test_manipulability_weight_raises_the_plans_manipulability(setup):
+    """λ_man > 0 trades some of the other terms for a better-conditioned arm: the plan's
+    manipulability (the planar closed form) is higher than without the term, and the reported
+    man cost is the closed-form value of the returned trajectory."""
     robot, guide = setup
     scene = obstacle_on_mean(guide, 0.8)
-    cfg = tgo.PlannerConfig(method="tgo", weights=tgo.Weights(1.0, 1000.0, 0.1, 0.5), iterations=50)
-    res = tgo.Planner(robot, cfg).plan(guide.mean_q, scene, guide)
-    assert torch.isfinite(res.costs["man"]).all() and res.costs["man"][0, -1] < 0
-    assert torch.all(torch.diff(res.cost, dim=1) <= 0)
+    plans = {}
+    for man in (0.0, 2.0):
+        cfg = tgo.PlannerConfig(method="tgo", weights=tgo.Weights(1.0, 1000.0, 0.1, man), iterations=50)
+        plans[man] = tgo.Planner(robot, cfg).plan(guide.mean_q, scene, guide)
+        assert plans[man].status_names == ["converged"] and plans[man].collision_free.item()
+    value = {m: planar_arm.manipulability_cost(r.trajectory.numpy())[0] for m, r in plans.items()}
+    assert value[2.0] < value[0.0] - 2e-3, value  # c_man = −∫√det(JJᵀ): lower is better conditioned
+    torch.testing.assert_close(plans[2.0].term_costs["man"][0, -1], torch.tensor(value[2.0], dtype=torch.float64), rtol=1e-9, atol=0)
+    assert torch.all(torch.diff(plans[2.0].cost, dim=1) <= 0)
 
 
 def test_bad_inputs(setup):
@@ -162,7 +185,7 @@ def test_exact_gradient_plans_equal_autograd_plans_and_functional_gradient_stall
     gradient of the cost the step acceptance measures: with the covariant step some avoidance
     problems stall (no step lowers the cost) within 20 iterations, and they are reported as
     stalled, never as converged, although their gradient in the metric is still large."""
-    from tgo.tuning import AvoidanceSet
+    from tgo.avoidance import AvoidanceSet
 
     data = AvoidanceSet.load(tgo.data_path("planar_avoidance.npz"))
     robot = tgo.Robot.builtin(data.robot)
@@ -184,7 +207,7 @@ def test_exact_gradient_plans_equal_autograd_plans_and_functional_gradient_stall
     terms = exact.build_terms(data.scenes(), guide, init, lam)
     ev = exact.evaluate(functional.trajectory, terms, lam)
     band = exact.metric_band(guide, len(data), init.shape[1], init)
-    problem = tgo.planner.Problem(terms, tgo.BandedCholesky(band), band, lam)
+    problem = tgo.problems.Problem(terms, BandedCholesky(band), band, lam)
     gm = exact._metric_gradient(problem, functional.trajectory, ev.gradient)
     assert (gm[stalled] > 100 * exact.config.gradient_tolerance * ev.total[stalled].abs()).all()
 
@@ -233,7 +256,7 @@ def test_normalized_cost_scale_divides_by_the_demonstrations_own_smoothness():
     assert scales[0, 2] == 2.0 / robot.task_dim and scales[0, 1] == 1.0 and scales[0, 3] == 1.0
     result = norm.plan(init, scene, guide)
     theta = PLANAR_WEIGHTS.as_tensor(init) * scales[0]
-    terms = torch.stack([result.costs[n][:, -1] for n in norm.term_names], -1)
+    terms = torch.stack([result.term_costs[n][:, -1] for n in norm.term_names], -1)
     torch.testing.assert_close(result.cost[:, -1], (terms * theta).sum(-1), rtol=1e-12, atol=0)
     # without a guide the reference is the straight line: ½‖q_goal − q_start‖²
     chomp = tgo.Planner(robot, tgo.PlannerConfig(method="chomp", weights=PLANAR_WEIGHTS, cost_scale="normalized"))

@@ -1,24 +1,18 @@
-"""Property-based tests (hypothesis): the banded solver, signed distances, DTW and conditioning
-hold their defining properties on randomly drawn inputs, not only on hand-picked cases."""
+"""Property-based tests (hypothesis): the banded solvers are backward stable, and signed
+distances, DTW and conditioning hold their defining properties, on randomly drawn inputs, not
+only on hand-picked cases."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import tgo
 import tgo.banded
-from tgo.banded import (
-    BandedCholesky,
-    BlockBandedCholesky,
-    banded_from_dense,
-    banded_to_dense,
-    block_banded_from_dense,
-    block_banded_to_dense,
-)
+from tgo.banded import BandedCholesky, BlockBandedCholesky
+from tgo.band_storage import banded_from_dense, banded_to_dense, block_banded_from_dense, block_banded_to_dense
 
 SETTINGS = settings(max_examples=25, deadline=None, derandomize=True, database=None)  # writes nothing
 
@@ -27,39 +21,54 @@ def _rng(seed: int) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
+# Cholesky is backward stable: the computed x solves a nearby system, whatever cond(A) is, so
+# the normwise backward error ‖Ax − b‖ / (‖A‖‖x‖ + ‖b‖) (per right-hand side) stays a few
+# machine epsilons (about 2e-16 in float64) however badly A is scaled or conditioned.
+BACKWARD_ERROR = 1e-14
+
+
+def _backward_error(A: torch.Tensor, x: torch.Tensor, b: torch.Tensor) -> float:
+    """Largest normwise backward error over the batch and columns: A (B, n, n), x, b (B, n, R)."""
+    r = A @ x - b
+    norm_A = torch.linalg.matrix_norm(A, 2)[:, None]  # (B, 1)
+    return (r.norm(dim=-2) / (norm_A * x.norm(dim=-2) + b.norm(dim=-2))).max().item()
+
+
 @SETTINGS
 @given(n=st.integers(1, 90), p=st.integers(0, 3), B=st.integers(1, 3), R=st.integers(1, 3), seed=st.integers(0, 10**6),
        spread=st.floats(0.0, 3.0))
-def test_banded_solve_equals_dense_solve(n, p, B, R, seed, spread):
-    """SPD banded A = LLᵀ + εI with random L of bandwidth p and entries spanning 10^±spread."""
+def test_banded_solve_is_backward_stable(n, p, B, R, seed, spread):
+    """SPD banded A = LLᵀ + εI with random L of bandwidth p and rows scaled over 10^±spread
+    (condition numbers up to ~1e12): the scan solve and the sequential one are backward stable."""
     g = torch.Generator().manual_seed(seed)
     L = torch.randn(B, n, n, generator=g, dtype=torch.float64) * 10 ** (spread * (2 * torch.rand(B, n, 1, generator=g, dtype=torch.float64) - 1))
     L = torch.tril(torch.triu(L, -p))  # lower, bandwidth p
     A = L @ L.transpose(-1, -2) + 1e-3 * torch.eye(n, dtype=torch.float64)
     A = torch.tril(torch.triu(A, -p), p)  # exactly banded (LLᵀ of a banded L has bandwidth p)
+    A = 0.5 * (A + A.transpose(-1, -2))  # exactly symmetric (the product is, up to round-off)
     b = torch.randn(B, n, R, generator=g, dtype=torch.float64)
     chol = BandedCholesky(banded_from_dense(A, p))
-    x = chol.solve(b)
-    ref = torch.stack([torch.linalg.solve(A[i], b[i]) for i in range(B)])
-    scale = torch.linalg.cond(A).max().item()
-    assert ((x - ref).norm() / ref.norm()).item() < 1e-13 * max(scale, 1.0) + 1e-12
-    assert torch.allclose(chol.solve_sequential(b), x, rtol=1e-9, atol=1e-12 * ref.abs().max().item())
+    assert _backward_error(A, chol.solve(b), b) < BACKWARD_ERROR
+    assert _backward_error(A, chol.solve_sequential(b), b) < BACKWARD_ERROR
     assert torch.equal(banded_to_dense(banded_from_dense(A, p)), A)
 
 
 @SETTINGS
 @given(n=st.integers(1, 40), D=st.integers(1, 5), b=st.integers(0, 3), B=st.integers(1, 3), R=st.integers(1, 2),
-       seed=st.integers(0, 10**6), cyclic=st.booleans())
-def test_block_banded_solve_equals_dense_solve(n, D, b, B, R, seed, cyclic):
-    """SPD block-banded A = LLᵀ + εI with random block-lower L of block bandwidth b, solved by
-    cyclic reduction all the way (``cyclic``) or down to the library's dense base."""
+       seed=st.integers(0, 10**6), cyclic=st.booleans(), spread=st.floats(0.0, 3.0))
+def test_block_banded_solve_is_backward_stable(n, D, b, B, R, seed, cyclic, spread):
+    """SPD block-banded A = LLᵀ + εI with random block-lower L of block bandwidth b and rows
+    scaled over 10^±spread, solved by cyclic reduction all the way (``cyclic``) or down to the
+    library's dense base: backward stable either way."""
     g = torch.Generator().manual_seed(seed)
     N = n * D
     blk = torch.arange(N) // D  # block index of each scalar row
     lower = (blk[:, None] >= blk[None, :]) & (blk[:, None] - blk[None, :] <= b)  # block-lower, block bandwidth b
-    L = torch.randn(B, N, N, generator=g, dtype=torch.float64) * lower
+    scale = 10 ** (spread * (2 * torch.rand(B, N, 1, generator=g, dtype=torch.float64) - 1))
+    L = torch.randn(B, N, N, generator=g, dtype=torch.float64) * scale * lower
     A = L @ L.transpose(-1, -2) + 1e-3 * torch.eye(N, dtype=torch.float64)
     A = A * ((blk[:, None] - blk[None, :]).abs() <= b)  # exactly block banded (it is, up to round-off)
+    A = 0.5 * (A + A.transpose(-1, -2))  # exactly symmetric
     f = torch.randn(B, n, D, R, generator=g, dtype=torch.float64)
     band = block_banded_from_dense(A, D, b)
     saved = tgo.banded.DENSE_BASE_WORK
@@ -68,9 +77,7 @@ def test_block_banded_solve_equals_dense_solve(n, D, b, B, R, seed, cyclic):
         x = BlockBandedCholesky(band).solve(f)
     finally:
         tgo.banded.DENSE_BASE_WORK = saved
-    ref = torch.stack([torch.linalg.solve(A[i], f[i].reshape(N, R)) for i in range(B)]).reshape(f.shape)
-    scale = torch.linalg.cond(A).max().item()
-    assert ((x - ref).norm() / ref.norm()).item() < 1e-13 * max(scale, 1.0) + 1e-12
+    assert _backward_error(A, x.reshape(B, N, R), f.reshape(B, N, R)) < BACKWARD_ERROR
     assert torch.equal(block_banded_to_dense(band), A)
 
 

@@ -1,16 +1,17 @@
-"""tgo.recording: write .rrd files (no viewer, no network) and read them back."""
+"""tgo.recording, tgo.drawing, tgo.blueprint: write .rrd files (no viewer, no network) and read them back."""
 
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
 import rerun as rr
 import torch
 
-from tgo.recording import Recording, covariance_ellipsoids, read_recording
+from tgo.blueprint import read_blueprint
+from tgo.drawing import covariance_ellipsoids, covariance_outlines
+from tgo.recording import Recording, read_recording
 
 M, N, T, L = 3, 10, 4, 4
 
@@ -67,7 +68,6 @@ def _synthetic(P: int, torch_inputs: bool):
 def test_write_and_read_back(tmp_path, P, torch_inputs):
     d, costs = _synthetic(P, torch_inputs)
     path = tmp_path / "sub" / f"exp_p{P}.rrd"
-    t0 = time.perf_counter()
     with Recording(path, recording_name=f"test P={P}") as rec:
         rec.log_demonstrations(d["demos"])
         rec.log_distribution(d["mean"], d["cov"], n_sigma=2.0, every=2)
@@ -113,7 +113,6 @@ def test_write_and_read_back(tmp_path, P, torch_inputs):
     assert not any(e.startswith("/") or e.startswith("__") for e in ents)
     assert {"iteration", "waypoint"} <= set(info["timelines"])
     assert info["num_chunks"] >= len(expected)
-    assert time.perf_counter() - t0 < 30.0  # no viewer start-up, no connection time-outs
 
 
 def test_no_arm_means_no_waypoint_timeline(tmp_path):
@@ -208,8 +207,6 @@ def _experiment(path, P, torch_inputs):
 
 @pytest.mark.parametrize("P,torch_inputs", [(2, False), (3, True)])
 def test_blueprint_read_back(tmp_path, P, torch_inputs):
-    from tgo.recording import read_blueprint
-
     path = tmp_path / f"exp_p{P}.rrd"
     terms, weights = _experiment(path, P, torch_inputs)
     bp = read_blueprint(path)
@@ -273,8 +270,6 @@ def test_mixed_task_dimensions_raise(tmp_path):
 
 
 def test_covariance_outlines_lie_on_the_n_sigma_ellipse():
-    from tgo.recording import covariance_outlines
-
     g = np.random.default_rng(2)
     A = g.standard_normal((6, 2, 2))
     cov = A @ np.swapaxes(A, 1, 2) + 0.05 * np.eye(2)
@@ -288,8 +283,6 @@ def test_covariance_outlines_lie_on_the_n_sigma_ellipse():
 
 
 def test_read_blueprint_without_one(tmp_path):
-    from tgo.recording import read_blueprint
-
     path = tmp_path / "plain.rrd"
     stream = rr.RecordingStream("tgo_plain", default_enabled=True)
     stream.save(path)

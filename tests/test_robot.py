@@ -38,7 +38,7 @@ def robot():
 def test_builtin_planar3_description(robot):
     assert robot.dof == 3 and robot.task_dim == 2
     assert robot.joint_names == ["joint1", "joint2", "joint3"]
-    assert robot.num_body_points == 28
+    assert robot.num_body_spheres == 28
     assert robot.end_effector_link == "ee_link"
     # the arm is 1.4 m long: fully stretched along x at q = 0
     x, _ = robot.end_effector(torch.zeros(3, dtype=torch.float64))
@@ -52,16 +52,16 @@ def test_jacobians_match_finite_differences(robot, B):
     assert x.shape == (B, 5, 2) and J.shape == (B, 5, 2, 3)
     J_fd = fd_jacobian(lambda v: robot.end_effector(v)[0], q)
     assert (J - J_fd).abs().max() <= 1e-6
-    xb, Jb = robot.body_points(q)
+    xb, Jb = robot.body_spheres(q)
     assert xb.shape == (B, 5, 28, 2) and Jb.shape == (B, 5, 28, 2, 3)
-    Jb_fd = fd_jacobian(lambda v: robot.body_points(v)[0], q)
+    Jb_fd = fd_jacobian(lambda v: robot.body_spheres(v)[0], q)
     assert (Jb - Jb_fd).abs().max() <= 1e-6
 
 
 def test_float32_matches_float64(robot):
     q = random_q(robot, (4, 9), generator(2))
-    x64, J64 = robot.body_points(q)
-    x32, J32 = robot.body_points(q.float())
+    x64, J64 = robot.body_spheres(q)
+    x32, J32 = robot.body_spheres(q.float())
     assert x32.dtype == torch.float32 and J32.dtype == torch.float32
     assert (x32.double() - x64).abs().max() <= 1e-5
     assert (J32.double() - J64).abs().max() <= 1e-5
@@ -79,7 +79,7 @@ def test_vjp_equals_transposed_jacobian(robot):
     gen = generator(4)
     q = random_q(robot, (3, 6), gen)
     st = robot.kinematics(q)
-    g = torch.randn(3, 6, robot.num_body_points + 1, 2, generator=gen, dtype=torch.float64)
+    g = torch.randn(3, 6, robot.num_body_spheres + 1, 2, generator=gen, dtype=torch.float64)
     expected = torch.einsum("bnkpd,bnkp->bnd", st.jacobians(), g)
     assert torch.allclose(st.vjp(g), expected, atol=1e-12, rtol=0)
 
@@ -116,7 +116,7 @@ def test_mimic_joints_are_one_dof_with_exact_jacobians(tmp_path):
     J_fd = fd_jacobian(lambda v: robot.kinematics(v).positions, q)
     assert (J - J_fd).abs().max() <= 1e-6 and J.abs().max() > 0.1
     # the mimic joints at their followed values give the same points (fixed joints folded in)
-    fixed = tgo.robot.fix_joints(MIMIC_URDF, {"j1": 0.4, "j2": 0.1, "j3": -0.7 * 0.4 + 0.1, "j4": 1.3 * 0.1})
+    fixed = tgo.urdf.fix_joints(MIMIC_URDF, {"j1": 0.4, "j2": 0.1, "j3": -0.7 * 0.4 + 0.1, "j4": 1.3 * 0.1})
     ref = tgo.Robot(fixed, "tool", tgo.BodySpheres(("tool",), np.zeros((1, 3)), np.zeros(1)), name="fixed")
     frames = robot.link_frames(torch.tensor([0.4, 0.1, -0.3], dtype=torch.float64))
     frames_ref = ref.link_frames(torch.tensor([-0.3], dtype=torch.float64))
@@ -128,14 +128,14 @@ def test_mimic_joints_are_one_dof_with_exact_jacobians(tmp_path):
     assert torch.allclose(st.jacobian_world(0), J[..., 0, :, :], atol=1e-12, rtol=0)
 
 
-def test_from_urdf_with_yaml_body_points(robot, tmp_path):
+def test_from_urdf_with_yaml_body_spheres(robot, tmp_path):
     urdf = PLANAR3_URDF
     spec = tmp_path / "spheres.yaml"
-    spec.write_text("body_points:\n  - {link: link2, offset: [0.25, 0, 0], radius: 0.05}\n")
-    r = tgo.Robot.from_urdf(urdf, "ee_link", body_points=spec, task_axes=(0, 1))
-    assert r.num_body_points == 1
+    spec.write_text("body_spheres:\n  - {link: link2, offset: [0.25, 0, 0], radius: 0.05}\n")
+    r = tgo.Robot.from_urdf(urdf, "ee_link", body_spheres=spec, task_axes=(0, 1))
+    assert r.num_body_spheres == 1
     q = torch.tensor([0.0, np.pi / 2, 0.0], dtype=torch.float64)
-    xb, _ = r.body_points(q)
+    xb, _ = r.body_spheres(q)
     assert torch.allclose(xb[0], torch.tensor([0.5, 0.25], dtype=torch.float64), atol=1e-7)
 
 
@@ -143,8 +143,8 @@ def test_from_urdf_with_yaml_body_points(robot, tmp_path):
     "kwargs, message",
     [
         (dict(end_effector="no_such_link"), "unknown link 'no_such_link'"),
-        (dict(body_points=[{"link": "link9", "offset": [0, 0, 0], "radius": 0.1}]), "unknown link 'link9'"),
-        (dict(body_points=[{"link": "link1", "offset": [0, 0, 0], "radius": -0.1}]), "radii >= 0"),
+        (dict(body_spheres=[{"link": "link9", "offset": [0, 0, 0], "radius": 0.1}]), "unknown link 'link9'"),
+        (dict(body_spheres=[{"link": "link1", "offset": [0, 0, 0], "radius": -0.1}]), "radii >= 0"),
         (dict(task_axes=(0, 5)), "task_axes"),
     ],
 )

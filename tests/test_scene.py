@@ -4,7 +4,7 @@ import pytest
 import torch
 
 import tgo
-from tgo.scene import FAR
+from tgo.signed_distance import FAR
 from common import generator
 
 
@@ -47,6 +47,16 @@ def test_stack_pads_and_keeps_each_problem():
     assert torch.allclose(d[0], a.signed_distance(x[:1])[0][0])
     assert torch.allclose(d[1], b.signed_distance(x[1:2])[0][0])
     assert torch.all(d[2] == FAR)
+
+
+@pytest.mark.parametrize("combine", ["merge", "stack"])
+def test_merge_and_stack_need_scenes_of_one_dimension(combine):
+    join = getattr(tgo.Scene, combine)
+    with pytest.raises(ValueError, match=f"expected at least one scene to {combine}"):
+        join([])
+    with pytest.raises(ValueError, match=r"expected scenes of one dimension, got \[2, 3\]"):
+        join([tgo.Scene.empty(3), tgo.Scene.empty(2)])
+    assert join([tgo.Scene.empty(3), tgo.Scene.empty(3)]).dim == 3
 
 
 def test_broadcast_single_scene_over_batch():

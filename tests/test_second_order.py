@@ -9,9 +9,12 @@ import pytest
 import torch
 
 import tgo
-from tgo.banded import BlockBandedCholesky, block_banded_to_dense
-from tgo.costs import CostTerm, TermEvaluation, TrajectoryKinematics, local_collision_cost
-from tgo.planner import PlanStatus, Problem
+from tgo.banded import BlockBandedCholesky
+from tgo.band_storage import block_banded_to_dense
+from tgo.cost_term import CostTerm, TermEvaluation, TrajectoryKinematics
+from tgo.costs import local_collision_cost
+from tgo.plan_result import PlanStatus
+from tgo.metric import metric_weights
 from tgo.trajectory import upsample
 from common import PLANAR_WEIGHTS, generator, obstacle_on_mean, planar_guide, smooth_trajectory
 
@@ -113,7 +116,7 @@ def test_obstacle_curvature_is_the_gauss_newton_of_its_residual(setup, panda, na
     s = torch.linspace(0, 1, N, dtype=DT)[None, :, None]
     traj = a + (b - a) * s
     pos = robot.kinematics(traj).positions
-    centres = pos[:, N // 2, 1 + robot.num_body_points // 2][:, None] + 0.02
+    centres = pos[:, N // 2, 1 + robot.num_body_spheres // 2][:, None] + 0.02
     scene = tgo.Scene.spheres(centres, torch.full((B, 1), 0.1, dtype=DT))
     m = 0.06
     cost = tgo.ObstacleCost(robot, scene, margin=m, subsamples=subsamples)
@@ -263,7 +266,7 @@ def test_float32_plans_end_to_end(setup):
 
 def test_metric_weights_do_not_underflow_in_float32():
     sigma = torch.zeros(1, 5, dtype=torch.float32)
-    w = tgo.metric_weights(sigma, 1.0, 3.0)
+    w = metric_weights(sigma, 1.0, 3.0)
     assert torch.isfinite(w).all() and torch.equal(w, torch.ones_like(w))
 
 
@@ -277,7 +280,7 @@ def test_tgo_needs_a_guide(setup):
                                          ("max_backtracks", 0), ("iterations", -1), ("damping", 0.0),
                                          ("accept_ratio", 1.0), ("gradient_tolerance", -1.0)])
 def test_config_rejects_bad_values(field, value):
-    with pytest.raises(ValueError, match=f"planner config: expected {field}"):
+    with pytest.raises(ValueError, match=rf"planner config: expected (.* )?{field}\b"):
         tgo.PlannerConfig(**{field: value})
 
 
@@ -343,7 +346,7 @@ def test_user_term_plugs_in(setup):
     res = planner.plan(guide.mean_q, scene, guide)
     gap = lambda r: float((robot.end_effector(r.trajectory)[0][0, 15] - target[0]).norm())
     assert res.status_names == ["converged"] and gap(res) < 0.5 * gap(plain)
-    assert set(res.costs) == set(planner.term_names) and res.costs["via"].shape == res.cost.shape
+    assert set(res.term_costs) == set(planner.term_names) and res.term_costs["via"].shape == res.cost.shape
     w = torch.tensor([[*PLANAR_WEIGHTS.as_tensor(target).tolist(), 0.0]], dtype=DT)
     off = planner.plan(guide.mean_q, scene, guide, weights=w)  # via weight 0: the plain plan
     assert (off.trajectory - plain.trajectory).abs().max() < 1e-12

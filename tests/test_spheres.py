@@ -12,22 +12,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-import yaml
 
 import tgo
 from tgo import cli
 from tgo.recording import read_recording
-from tgo.robot import BodySpheres, collision_shapes, find_example_robot_data, fix_joints
-from tgo.spheres import (
-    SphereFitConfig,
-    distance_to_union,
-    fit_links,
-    fit_request,
-    fit_urdf,
-    link_geometry,
-    static_links,
-    winding_number,
-)
+from tgo.body_spheres import BodySpheres
+from tgo.link_geometry import distance_to_union, union_volume, winding_number
+from tgo.packages import find_example_robot_data
+from tgo.spheres import SphereFitConfig, fit_links, fit_request, fit_urdf
+from tgo.urdf import collision_shapes, fix_joints, static_links
 
 FAST = dict(surface_samples=1500, interior_samples=600, volume_samples=20000, max_per_link=6)
 FINGER = "package://example-robot-data/robots/panda_description/meshes/collision/finger.stl"
@@ -111,14 +104,12 @@ def test_one_sphere_on_a_cube_is_its_circumscribed_sphere():
 def test_union_volume_of_two_overlapping_spheres_matches_the_lens_formula():
     """Two fixed spheres (a per-link fit of 2 on a capsule-like pair) against the closed form
     V = V1 + V2 - lens."""
-    from tgo.spheres import _union_volume
-
     c = np.array([[0.0, 0, 0], [0.15, 0, 0]])
     r = np.array([0.1, 0.08])
     d = 0.15
     lens = math.pi * (r[0] + r[1] - d) ** 2 * (d * d + 2 * d * (r[0] + r[1]) - 3 * (r[0] - r[1]) ** 2) / (12 * d)
     V = 4 / 3 * math.pi * (r**3).sum() - lens
-    est, err = _union_volume(c, r, 200000, np.random.default_rng(5))
+    est, err = union_volume(c, r, 200000, np.random.default_rng(5))
     assert abs(est - V) <= 4 * err and err < 0.01 * V
 
 
@@ -176,14 +167,14 @@ def test_yaml_round_trip_and_robot_settings(tmp_path):
     urdf = tmp_path / "m.urdf"
     urdf.write_text(MESH_URDF)
     settings = tmp_path / "budget.yaml"
-    settings.write_text("body_points: {budget: 6, surface_samples: 1500, interior_samples: 600, volume_samples: 20000, max_per_link: 6}\n")
+    settings.write_text("body_spheres: {budget: 6, surface_samples: 1500, interior_samples: 600, volume_samples: 20000, max_per_link: 6}\n")
     assert fit_request(settings)["budget"] == 6 and fit_request(out) is None
-    for body_points in (settings, {"budget": 6, **FAST}):
-        robot = tgo.Robot.from_urdf(urdf, "ee", body_points=body_points)
-        assert robot.sphere_fit is not None and robot.num_body_points == len(fit.body.links)
+    for body_spheres in (settings, {"budget": 6, **FAST}):
+        robot = tgo.Robot.from_urdf(urdf, "ee", body_spheres=body_spheres)
+        assert robot.sphere_fit is not None and robot.num_body_spheres == len(fit.body.links)
         np.testing.assert_allclose(robot.body.radii, fit.body.radii)
-    robot = tgo.Robot.from_urdf(urdf, "ee", body_points=out)  # the edited YAML is read as spheres
-    assert robot.sphere_fit is None and robot.num_body_points == len(fit.body.links)
+    robot = tgo.Robot.from_urdf(urdf, "ee", body_spheres=out)  # the edited YAML is read as spheres
+    assert robot.sphere_fit is None and robot.num_body_spheres == len(fit.body.links)
 
 
 def test_cli_spheres_writes_yaml_and_rrd_and_info_prints_the_figures(tmp_path, capsys):
@@ -228,9 +219,9 @@ def test_fitted_spheres_of_real_robots_meet_the_targets(tmp_path, capsys, rel, m
     info = json.loads(capsys.readouterr().out)
     fit = info["sphere_fit"]
     assert fit["fitted_spheres"] <= most and fit["coverage_m"] <= 0.005 and fit["volume_ratio"] <= 2.0
-    robot = tgo.Robot.from_urdf(path, info["default_end_effector"], body_points="auto")
+    robot = tgo.Robot.from_urdf(path, info["default_end_effector"], body_spheres="auto")
     body, urdf = robot.body, path.read_text()
-    assert robot.num_body_points == fit["fitted_spheres"] + sum(fit.get("primitive_spheres", {}).values())
+    assert robot.num_body_spheres == fit["fitted_spheres"] + sum(fit.get("primitive_spheres", {}).values())
     rng = np.random.default_rng(2024)
     hull_total = union_total = 0.0
     for link in fit["per_link"]:

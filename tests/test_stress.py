@@ -26,11 +26,11 @@ not tgo's ``KinematicTree``), exact signed distances in numpy. Clearances agree 
 
 Why a float64 pytorch-kinematics chain is built here instead of using ``robot._chain64``:
 ``pk.build_chain_from_urdf`` stores joint origins in float32 (``_chain64`` is float32), which
-moves the Panda's body points by ~3e-8 m, above the 1e-9 tolerance. :func:`pk_chain64` runs
+moves the Panda's body spheres by ~3e-8 m, above the 1e-9 tolerance. :func:`pk_chain64` runs
 the same parser and FK with the constants kept in float64 (checked against ``_chain64`` to
 float32 precision, and exactly for the planar arm whose constants are float32-exact).
 
-Sphere scenes keep at most ``tgo.scene.EXACT_SPHERES`` spheres per problem: above that the
+Sphere scenes keep at most ``tgo.signed_distance.EXACT_SPHERES`` spheres per problem: above that the
 scene searches the nearest sphere in float32 (documented ~1e-6 m ties), which a 1e-9
 comparison would flag.
 """
@@ -53,7 +53,7 @@ import pytorch_kinematics.urdf as pk_urdf
 from pytorch_kinematics.chain import Chain
 
 import tgo
-from tgo.scene import EXACT_SPHERES, FAR
+from tgo.signed_distance import EXACT_SPHERES, FAR
 
 pytestmark = pytest.mark.slow
 
@@ -95,7 +95,7 @@ class Reference:
 
     def __init__(self, robot: tgo.Robot):
         self.robot = robot
-        self.chain = pk_chain64(robot._urdf)
+        self.chain = pk_chain64(robot.urdf)
         assert self.chain.get_joint_parameter_names() == robot.joint_names
         self.links = np.asarray(robot.body.links)
         self.offsets = np.asarray(robot.body.offsets, dtype=np.float64)  # (U, 3)
@@ -240,7 +240,7 @@ def random_demonstrations(rng, lo, hi, M, N):
 
 
 def random_obstacles(rng, robot: tgo.Robot, init: np.ndarray, panda: bool) -> tuple[Obstacles, str]:
-    """Obstacles on the initial path (body points at interior phases), at random, and on ~12%
+    """Obstacles on the initial path (body spheres at interior phases), at random, and on ~12%
     of problems one on the start configuration; ~4% empty scenes."""
     P = robot.task_dim
     if rng.uniform() < 0.04:
@@ -393,7 +393,7 @@ def robots():
         robot = tgo.Robot.builtin(name)
         ref = Reference(robot)
         # the float64 chain is pytorch-kinematics' own chain: same frames as robot._chain64, and
-        # the same body points to float32 precision of its constants (exactly for planar3)
+        # the same body spheres to float32 precision of its constants (exactly for planar3)
         chain32 = copy.deepcopy(robot._chain64).to(dtype=DT)
         assert chain32.frame_to_idx == ref.chain.frame_to_idx
         q = torch.as_tensor(np.random.default_rng(0).uniform(robot.lower.numpy(), robot.upper.numpy(), size=(64, robot.dof)))

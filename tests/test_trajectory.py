@@ -30,3 +30,15 @@ def test_straight_line():
     t = straight_line(a, b, 11)
     assert t.shape == (2, 11, 3)
     assert torch.allclose(t[:, 5], torch.full((2, 3), 0.5))
+
+
+def test_straight_line_of_one_configuration_pair():
+    a = torch.tensor([0.0, 1.0, -1.0], dtype=torch.float64)
+    b = torch.tensor([1.0, 1.0, 1.0], dtype=torch.float64)
+    t = straight_line(a, b, 5)
+    assert t.shape == (1, 5, 3) and t.dtype == torch.float64
+    assert torch.equal(t[0, 0], a) and torch.equal(t[0, -1], b)
+    assert torch.allclose(t[0, 2], 0.5 * (a + b))
+    assert torch.allclose(torch.diff(t[0], dim=0), ((b - a) / 4).expand(4, 3))
+    with pytest.raises(ValueError, match="same shape|one shape"):
+        straight_line(a, b[:2], 5)

@@ -17,7 +17,9 @@ import torch
 import yaml
 
 import tgo
-from tgo.tuning import AvoidanceSet, Objective, TuningConfig, trajectory_distance, tune
+from tgo.avoidance import AvoidanceSet, planner_config_to_dict
+from tgo.tuning import TuningConfig, tune
+from tgo.tuning_objective import Objective, trajectory_distance
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST_PLANNER = dict(iterations=4, gradient="exact", subsamples=1)
@@ -133,9 +135,9 @@ def test_fixed_weight_stays_fixed_and_others_within_bounds(objective, fixed, mon
     cfg = TuningConfig(fixed=fixed, fixed_value=2.5, popsize=6, generations=3, sigma0=1.0, seed=5)
     res = tune(objective, cfg, progress=False)
     thetas = np.concatenate(seen)
-    col = tgo.planner.TERM_NAMES.index(fixed)
+    col = tgo.planner_config.TERM_NAMES.index(fixed)
     assert (thetas[:, col] == 2.5).all() and res.theta_best[col] == 2.5
-    for j, name in enumerate(tgo.planner.TERM_NAMES):
+    for j, name in enumerate(tgo.planner_config.TERM_NAMES):
         if name != fixed:
             lo, hi = cfg.bounds[name]
             assert (thetas[:, j] >= lo * (1 - 1e-12)).all() and (thetas[:, j] <= hi * (1 + 1e-12)).all()
@@ -264,7 +266,8 @@ def run_script(script, args, cwd):
 
 
 def test_script_end_to_end(tmp_path):
-    from tgo.recording import read_blueprint, read_recording
+    from tgo.blueprint import read_blueprint
+    from tgo.recording import read_recording
 
     out = tmp_path / "run"
     args = [f"hydra.run.dir={out}", "popsize=3", "generations=2", "planner.iterations=3", "planner.gradient=exact",
@@ -312,7 +315,7 @@ def test_generator_reproduces_the_shipped_set(data, tmp_path):
     # setting added since the set was made must be at its default, which plans the same
     made_settings = dict(made.settings)
     planner = dict(made_settings.pop("planner"))
-    defaults = tgo.tuning.planner_config_to_dict(tgo.PlannerConfig())
+    defaults = planner_config_to_dict(tgo.PlannerConfig())
     for key in set(planner) - set(data.settings["planner"]):
         assert planner.pop(key) == defaults[key], key
     assert planner == data.settings["planner"]

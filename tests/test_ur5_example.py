@@ -13,7 +13,7 @@ import torch
 
 import tgo
 from tgo import cli
-from tgo.robot import find_example_robot_data
+from tgo.packages import find_example_robot_data
 
 DATA = tgo.data_path("ur5_example")
 
@@ -32,7 +32,7 @@ def test_the_ur5_example_plans_with_the_defaults(tmp_path, capsys):
     assert m["planner"]["cost_scale"] == "normalized" and m["robot"]["dof"] == 6
     assert m["robot"]["body_spheres"] <= 40  # fitted to the meshes, not voxelized
     # the deviation from the demonstrations' mean, recomputed from the written trajectory
-    robot = tgo.Robot.from_urdf(urdf, end_effector="tool0", body_points=None)
+    robot = tgo.Robot.from_urdf(urdf, end_effector="tool0", body_spheres=None)
     with np.load(out / "trajectory.npz") as f:
         q, ee = torch.as_tensor(f["q"]), f["ee"]
     np.testing.assert_allclose(robot.end_effector(q)[0].numpy(), ee, atol=1e-9)

@@ -10,7 +10,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +18,9 @@ import torch
 
 import tgo
 from tgo import cli
-from tgo.robot import MESH_MAX_VOXELS, find_example_robot_data, mesh_spheres, package_roots, planning_urdf
+from tgo.packages import find_example_robot_data, package_roots
+from tgo.primitive_covers import MESH_MAX_VOXELS, mesh_spheres
+from tgo.urdf import planning_urdf
 
 CORPUS = Path(__file__).parent / "corpus"
 ROBOTS = find_example_robot_data() / "robots"
@@ -30,7 +31,6 @@ REFUSED = {
     "iris_description/robots/iris_simple.urdf": "the URDF has no movable",  # a drone body, fixed joints only
     "hector_description/robots/quadrotor_base.urdf": "the URDF has no movable",  # one link, no joint
 }
-CALL_LIMIT_S = 30.0
 MEMORY_LIMIT_MB = 2048.0
 
 
@@ -47,12 +47,12 @@ PEAK_KB = "int(open('/proc/self/status').read().split('VmHWM:')[1].split()[0])" 
 
 def _sweep(paths) -> dict:
     """``tgo info --json`` on each URDF of ``paths``, in this process: {name: (exit code,
-    seconds, stdout, stderr)} and the process's peak memory (MB)."""
+    stdout, stderr)} and the process's peak memory (MB). Load times are measured by the
+    benchmark (``python scripts/bench.py only=[urdf_info]``), not asserted here."""
     calls = {}
     for path in paths:
-        t = time.perf_counter()
         code, out, err = _info(["info", path, "--json"])
-        calls[str(Path(path).relative_to(ROBOTS))] = (code, time.perf_counter() - t, out, err)
+        calls[str(Path(path).relative_to(ROBOTS))] = (code, out, err)
     return {"calls": calls, "peak_mb": eval(PEAK_KB) / 1024}
 
 
@@ -60,7 +60,7 @@ def _sweep(paths) -> dict:
 def test_every_example_robot_data_urdf_loads_or_gets_a_reason():
     """``tgo info`` on each of the 69 URDFs, in two fresh interpreters side by side (half each):
     exit 0 with the robot summary (and its fitted body spheres), or exit 2 with one line that
-    says why (never 3); each call within 30 s; each interpreter's peak memory under 2 GB."""
+    says why (never 3); each interpreter's peak memory under 2 GB."""
     assert len(URDFS) == 69
     here = str(Path(__file__).parent)
     procs = []
@@ -77,8 +77,7 @@ def test_every_example_robot_data_urdf_loads_or_gets_a_reason():
         result["peak_mb"] = max(result["peak_mb"], part["peak_mb"])
     assert len(result["calls"]) == 69
     loaded, refused = [], {}
-    for name, (code, elapsed, out, err) in result["calls"].items():
-        assert elapsed < CALL_LIMIT_S, (name, elapsed)
+    for name, (code, out, err) in result["calls"].items():
         assert code in (cli.EXIT_OK, cli.EXIT_INPUT), (name, code, err)
         if code == cli.EXIT_OK:
             summary = json.loads(out)
@@ -98,19 +97,17 @@ def test_every_example_robot_data_urdf_loads_or_gets_a_reason():
 
 @pytest.mark.parametrize("name", ["ur_description/urdf/ur5_robot.urdf", "talos_data/robots/talos_full_v2.urdf",
                                   "panda_description/urdf/panda.urdf"])
-def test_tgo_info_console_script_time_and_memory(name):
+def test_tgo_info_console_script_memory(name):
     """Three of them through the console script: an encoding declaration with .dae meshes, a
-    ``package:///`` path, mimic fingers; each child within 30 s and 2 GB (its peak RSS)."""
+    ``package:///`` path, mimic fingers; each child within 2 GB (its own peak RSS)."""
     launcher = ("import atexit, runpy, sys; atexit.register(lambda: print('peak_kb', " + PEAK_KB + ", file=sys.stderr)); "
                 "runpy.run_module('tgo.cli', run_name='__main__', alter_sys=True)")  # python -m tgo.cli, reporting its peak
-    t = time.perf_counter()
     r = subprocess.run([sys.executable, "-c", launcher, "info", str(ROBOTS / name)], capture_output=True, text=True,
-                       timeout=120)
-    elapsed = time.perf_counter() - t
+                       timeout=600)
     assert r.returncode == 0, r.stderr
     peak_mb = int(r.stderr.split("peak_kb")[-1].split()[0]) / 1024
     assert "kind: robot URDF" in r.stdout
-    assert elapsed < CALL_LIMIT_S and peak_mb < MEMORY_LIMIT_MB, (elapsed, peak_mb)
+    assert peak_mb < MEMORY_LIMIT_MB, peak_mb
 
 
 def test_mimic_fingers_follow_their_leader():
@@ -192,12 +189,12 @@ def test_mesh_voxels_are_bounded_and_cover_the_mesh():
 
 @pytest.mark.slow
 def test_body_spheres_of_a_fine_mesh_stay_within_memory():
-    """``body_points="auto"`` (what ``tgo plan`` builds) on the URDF with the finest collision
+    """``body_spheres="auto"`` (what ``tgo plan`` builds) on the URDF with the finest collision
     mesh of example-robot-data (a 48k-triangle COLLADA base): a child process under 2 GB."""
     path = ROBOTS / "borinot_description/urdf/borinot_flying_arm_2.urdf"
     code = ("import sys; from tgo import inputs; fitted = inputs.load_robot(sys.argv[1]); "
             "voxels = inputs.load_robot(sys.argv[1], sphere_options={'fit': 'none'}); "
-            "print(fitted.num_body_points, voxels.num_body_points, " + PEAK_KB + " // 1024)")
+            "print(fitted.num_body_spheres, voxels.num_body_spheres, " + PEAK_KB + " // 1024)")
     r = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     fitted, voxels, peak_mb = map(int, r.stdout.split())

@@ -13,36 +13,19 @@ Example::
 from importlib import resources as _resources
 from pathlib import Path as _Path
 
-from .banded import (
-    BandedCholesky,
-    BlockBandedCholesky,
-    banded_from_dense,
-    banded_to_dense,
-    block_banded_from_dense,
-    block_banded_matvec,
-    block_banded_to_dense,
-    solve_banded_spd,
-)
-from .costs import CostTerm, DemonstrationCost, ManipulabilityCost, ObstacleCost, SmoothnessCost, TermEvaluation
+from .clearance import configuration_clearance
+from .cost_term import CostTerm, TermEvaluation
+from .costs import DemonstrationCost, ManipulabilityCost, ObstacleCost, SmoothnessCost
 from .demos import Demonstrations
 from .distribution import ConditionalDistribution, TrajectoryDistribution
-from .planner import (
-    CostScale,
-    GradientSource,
-    Method,
-    PlanResult,
-    PlanStatus,
-    Planner,
-    PlannerConfig,
-    Step,
-    Weights,
-    collision_check,
-    metric_weights,
-)
+from .planner_config import CostScale, GradientSource, Method, PlannerConfig, Step, Weights
+from .plan_result import PlanResult, PlanStatus
+from .planner import Planner
+from .collision_check import collision_check
 from .ik import IKResult, inverse_kinematics
-from .kinematics import KinematicTree
 from .multistart import MultiStartResult, plan_multistart
-from .robot import BodySpheres, Robot
+from .body_spheres import BodySpheres
+from .robot import Robot
 from .scene import Scene
 from .spheres import SphereFit, SphereFitConfig, fit_urdf
 
@@ -55,8 +38,6 @@ def data_path(name: str) -> _Path:
 
 
 __all__ = [
-    "BandedCholesky",
-    "BlockBandedCholesky",
     "BodySpheres",
     "ConditionalDistribution",
     "CostScale",
@@ -65,15 +46,14 @@ __all__ = [
     "Demonstrations",
     "GradientSource",
     "IKResult",
-    "KinematicTree",
     "ManipulabilityCost",
     "Method",
     "MultiStartResult",
     "ObstacleCost",
-    "PlanResult",
-    "PlanStatus",
     "Planner",
     "PlannerConfig",
+    "PlanResult",
+    "PlanStatus",
     "Robot",
     "Scene",
     "SmoothnessCost",
@@ -83,16 +63,10 @@ __all__ = [
     "TermEvaluation",
     "TrajectoryDistribution",
     "Weights",
-    "banded_from_dense",
-    "banded_to_dense",
-    "block_banded_from_dense",
-    "block_banded_matvec",
-    "block_banded_to_dense",
     "collision_check",
+    "configuration_clearance",
     "data_path",
-    "inverse_kinematics",
     "fit_urdf",
-    "metric_weights",
+    "inverse_kinematics",
     "plan_multistart",
-    "solve_banded_spd",
 ]

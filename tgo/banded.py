@@ -1,15 +1,16 @@
-"""Batched banded Cholesky for symmetric positive-definite banded matrices.
+"""Batched Cholesky factorizations of symmetric positive-definite banded and block-banded matrices.
 
-A symmetric matrix ``A`` (..., n, n) of bandwidth ``p`` (``A[i, j] = 0`` for
-``|i - j| > p``) is stored in *lower band form* ``band`` (..., p+1, n) with
-``band[..., k, i] = A[..., i, i-k]`` (zero where ``i - k < 0``).
+Both are given in the lower band forms of :mod:`tgo.band_storage` (whose conversions and
+products this module exports as well): a banded ``A`` (..., n, n) of bandwidth ``p`` as
+``band`` (..., p+1, n) with ``band[..., k, i] = A[..., i, i-k]``.
 
 ``BandedCholesky`` factors ``A = L Lᵀ`` once (a Python loop over the rows) and
 then solves ``A x = b`` without any Python loop over ``n``: forward and back
 substitution are each a Hillis–Steele parallel prefix scan over affine maps on
-a p-dimensional state (``ceil(log2 n)`` vectorized steps).  Everything is pure
-torch and follows the device / dtype of the inputs (runs on CUDA unchanged).  The
-routines update tensors in place and are not meant to be differentiated through.
+a p-dimensional state (``ceil(log2 n)`` vectorized steps, :mod:`tgo.prefix_scan`).
+Everything is pure torch and follows the device / dtype of the inputs (runs on CUDA
+unchanged). The routines update tensors in place and are not meant to be differentiated
+through.
 
 Example::
 
@@ -26,9 +27,8 @@ Example::
     assert torch.allclose(banded_matvec(band, x), b, atol=1e-5)
 
 Block-banded matrices (n×n blocks of size D×D, zero beyond block bandwidth b, such as the
-Gauss–Newton normal equations of a trajectory: one D×D block per pair of waypoints) are stored
-in *lower block-band form* ``band`` (..., b+1, n, D, D) with ``band[..., k, i] = A_{i, i-k}``
-(the D×D block at block row i, block column i-k; ignored where ``i - k < 0``).
+Gauss–Newton normal equations of a trajectory) are given in lower block-band form ``band``
+(..., b+1, n, D, D) with ``band[..., k, i] = A_{i, i-k}``.
 ``BlockBandedCholesky`` factors them by block cyclic reduction: a Python loop over at most
 ``log2 n`` levels of batched small Cholesky factorizations, none over n, and no host
 synchronization with ``check=False`` (``ok`` then flags the batch elements that are not SPD)::
@@ -54,6 +54,11 @@ import functools
 import torch
 from torch import Tensor
 
+from .band_storage import _as_block_matrix, _as_matrix, _band_mask, _check_band, _check_block_band
+from .band_storage import banded_from_dense, banded_matvec, banded_to_dense
+from .band_storage import block_banded_from_dense, block_banded_matvec, block_banded_to_dense
+from .prefix_scan import reverse_operators, scan, scan_operators, sequential_solve
+
 __all__ = [
     "banded_from_dense",
     "banded_to_dense",
@@ -66,128 +71,6 @@ __all__ = [
     "block_banded_matvec",
     "BlockBandedCholesky",
 ]
-
-
-def _check_band(band: Tensor) -> tuple[int, int]:
-    """Validate a band tensor (..., p+1, n); return (p, n)."""
-    if not isinstance(band, Tensor) or band.dim() < 2:
-        raise ValueError(f"band must be a tensor of shape (..., p+1, n), got {getattr(band, 'shape', type(band))}")
-    if not band.is_floating_point():
-        raise ValueError(f"band must be floating point, got {band.dtype}")
-    if band.shape[-2] < 1 or band.shape[-1] < 1:
-        raise ValueError(f"band must have p+1 >= 1 rows and n >= 1 columns, got shape {tuple(band.shape)}")
-    return band.shape[-2] - 1, band.shape[-1]
-
-
-def _band_mask(band: Tensor) -> Tensor:
-    """Zero the unused entries band[..., k, i] with i < k."""
-    p1, n = band.shape[-2:]
-    k = torch.arange(p1, device=band.device)[:, None]
-    i = torch.arange(n, device=band.device)[None, :]
-    return band * (i >= k)
-
-
-def _as_matrix(b: Tensor, band: Tensor, n: int) -> tuple[Tensor, bool]:
-    """b (..., n) or (..., n, R) -> ((..., n, R), was_vector). Vector iff b.dim() == band.dim() - 1."""
-    vector = b.dim() == band.dim() - 1
-    if vector:
-        b = b.unsqueeze(-1)
-    if b.dim() < 2 or b.shape[-2] != n:
-        raise ValueError(
-            f"right-hand side must have shape (..., n) or (..., n, R) with n={n}, got {tuple(b.shape)} "
-            f"(band shape {tuple(band.shape)})"
-        )
-    return b, vector
-
-
-def banded_from_dense(A: Tensor, p: int) -> Tensor:
-    """Dense symmetric (..., n, n) -> lower band form (..., p+1, n), band[..., k, i] = A[..., i, i-k]."""
-    if A.dim() < 2 or A.shape[-1] != A.shape[-2]:
-        raise ValueError(f"A must have shape (..., n, n), got {tuple(A.shape)}")
-    if p < 0:
-        raise ValueError(f"bandwidth p must be >= 0, got {p}")
-    n = A.shape[-1]
-    band = A.new_zeros(*A.shape[:-2], p + 1, n)  # (..., p+1, n)
-    for k in range(min(p, n - 1) + 1):
-        band[..., k, k:] = torch.diagonal(A, offset=-k, dim1=-2, dim2=-1)
-    return band
-
-
-def banded_to_dense(band: Tensor) -> Tensor:
-    """Lower band form (..., p+1, n) -> dense symmetric (..., n, n)."""
-    p, n = _check_band(band)
-    A = torch.diag_embed(band[..., 0, :])  # (..., n, n)
-    for k in range(1, min(p, n - 1) + 1):
-        off = torch.diag_embed(band[..., k, k:], offset=-k)  # (..., n, n), strictly lower
-        A = A + off + off.transpose(-1, -2)
-    return A
-
-
-def banded_matvec(band: Tensor, x: Tensor) -> Tensor:
-    """A @ x from band form: band (..., p+1, n), x (..., n, R) or (..., n) -> same shape as x."""
-    p, n = _check_band(band)
-    x, vector = _as_matrix(x, band, n)
-    y = band[..., 0, :, None] * x  # (..., n, R)
-    for k in range(1, min(p, n - 1) + 1):
-        a = band[..., k, k:, None]  # (..., n-k, 1): A[i, i-k] for i >= k
-        y[..., k:, :] += a * x[..., :-k, :]
-        y[..., :-k, :] += a * x[..., k:, :]
-    return y.squeeze(-1) if vector else y
-
-
-def _scan_operators(d: Tensor, a: Tensor) -> list[tuple[int, Tensor]]:
-    """The system d_i z_i + sum_{k=1..p} a[k-1, i] z_{i-k} = b_i (z_{<0} = 0), d (..., n),
-    a (..., p, n), is the affine recurrence s_i = M_i s_{i-1} + b_i / d_i on the state
-    s_i = [z_i, ..., z_{i-p+1}], with M_i the companion matrix of -a[:, i] / d_i. Its doubling
-    (Hillis–Steele) prefix scan needs products of the M_i that depend on the matrix only:
-    [(k, Mt_k)] for the shifts k = 1, 2, 4, ... < n, Mt_k (n-k, ..., p, p) (the sequence dim
-    leads). Computed once per factor, reused by every solve (:func:`_scan`)."""
-    p, n = a.shape[-2:]
-    M = d.new_zeros(n, *d.shape[:-1], p, p)  # (n, ..., p, p)
-    M[..., 0, :] = -(a / d[..., None, :]).movedim(-1, 0)
-    M[..., 1:, :-1] = torch.eye(p - 1, dtype=d.dtype, device=d.device)
-    mm = torch.mul if p == 1 else torch.matmul  # 1x1 matrices: plain (broadcast) product is faster
-    # Hillis–Steele: after the step with shift k, elements i < 2k are complete, so only the tail
-    # M[i >= k] is kept (Mt[j] = M[k + j]) and only Q[i >= k] is updated.
-    ops, Mt, k = [], M[1:], 1  # (n-k, ..., p, p)
-    while k < n:
-        ops.append((k, Mt))
-        if 2 * k < n:
-            Mt = mm(Mt[k:], Mt[: n - 2 * k])  # (n-2k, ..., p, p): indices >= 2k
-        k *= 2
-    return ops
-
-
-def _scan(Q: Tensor, ops: list[tuple[int, Tensor]], lead: tuple, reverse: bool = False) -> Tensor:
-    """The doubling scan in place on Q (n, ..., p, R) (initially the affine maps' constants):
-    prefix sums Q[k:] += Mt_k Q[:-k], or suffix sums Q[:-k] += Mt_k Q[k:] for ``reverse``
-    (operators from :func:`_reverse_operators`). ``lead`` aligns the operators' batch dims."""
-    mm = torch.mul if Q.shape[-2] == 1 else torch.matmul  # 1x1 matrices: plain (broadcast) product is faster
-    for k, Mt in ops:
-        Mt = Mt.reshape(Mt.shape[0], *lead, *Mt.shape[1:])
-        if reverse:
-            Q[:-k] += mm(Mt, Q[k:])
-        else:
-            Q[k:] += mm(Mt, Q[:-k])  # (n-k, ..., p, R)
-    return Q
-
-
-def _reverse_operators(ops: list[tuple[int, Tensor]]) -> list[tuple[int, Tensor]]:
-    """Operators of a scan built on a reversed sequence, for the suffix scan on the sequence in
-    its own order: index i of the suffix step with shift k is index n-k-1-i of the prefix one."""
-    return [(k, M.flip(0)) for k, M in ops]
-
-
-def _seq_solve(d: Tensor, a: Tensor, b: Tensor) -> Tensor:
-    """The system of :func:`_scan_operators`, by plain substitution (Python loop over n)."""
-    p, n = a.shape[-2:]
-    z: list[Tensor] = []
-    for i in range(n):
-        r = b[..., i, :]  # (..., R)
-        for k in range(1, min(p, i) + 1):
-            r = r - a[..., k - 1, i, None] * z[i - k]
-        z.append(r / d[..., i, None])
-    return torch.stack(z, dim=-2)  # (..., n, R)
 
 
 class BandedCholesky:
@@ -249,7 +132,7 @@ class BandedCholesky:
     def _operators(self, dtype) -> tuple[list, list]:
         fwd = tuple(t.to(dtype) for t in self._fwd)
         bwd = tuple(t.to(dtype) for t in self._bwd)
-        return _scan_operators(*fwd), _reverse_operators(_scan_operators(*bwd))
+        return scan_operators(*fwd), reverse_operators(scan_operators(*bwd))
 
     def _rhs(self, b: Tensor) -> tuple[Tensor, bool]:
         """b as (..., n, R) in the promoted dtype of L and b, and whether it was a vector."""
@@ -276,10 +159,10 @@ class BandedCholesky:
         diag = diag.reshape(*lead, *diag.shape).movedim(-1, 0)[..., None]  # (n, ..., 1)
         Q = b.new_zeros(n, *batch, p, R)
         Q[..., 0, :] = b.movedim(-2, 0) / diag
-        y = _scan(Q, ops_f, lead)[..., 0, :]  # (n, ..., R)
+        y = scan(Q, ops_f, lead)[..., 0, :]  # (n, ..., R)
         Q = b.new_zeros(n, *batch, p, R)
         Q[..., 0, :] = y / diag
-        x = _scan(Q, ops_b, lead, reverse=True)[..., 0, :].movedim(0, -2).contiguous()
+        x = scan(Q, ops_b, lead, reverse=True)[..., 0, :].movedim(0, -2).contiguous()
         return x.squeeze(-1) if vector else x
 
     def solve_sequential(self, b: Tensor) -> Tensor:
@@ -287,8 +170,8 @@ class BandedCholesky:
         b, vector = self._rhs(b)
         fwd = tuple(t.to(b.dtype) for t in self._fwd)
         bwd = tuple(t.to(b.dtype) for t in self._bwd)
-        y = _seq_solve(*fwd, b)  # L y = b
-        x = _seq_solve(*bwd, y.flip(-2)).flip(-2)  # Lᵀ x = y, on the reversed sequence
+        y = sequential_solve(*fwd, b)  # L y = b
+        x = sequential_solve(*bwd, y.flip(-2)).flip(-2)  # Lᵀ x = y, on the reversed sequence
         return x.squeeze(-1) if vector else x
 
 
@@ -303,76 +186,6 @@ def solve_banded_spd(band: Tensor, b: Tensor) -> Tensor:
 
 
 # ---------------------------------------------------------------------- block-banded matrices
-
-
-def _check_block_band(band: Tensor) -> tuple[int, int, int]:
-    """Validate a block band tensor (..., b+1, n, D, D); return (b, n, D)."""
-    if not isinstance(band, Tensor) or band.dim() < 4 or band.shape[-1] != band.shape[-2]:
-        raise ValueError(
-            f"band must be a tensor of shape (..., b+1, n, D, D), got {getattr(band, 'shape', type(band))}"
-        )
-    if not band.is_floating_point():
-        raise ValueError(f"band must be floating point, got {band.dtype}")
-    if min(band.shape[-4:]) < 1:
-        raise ValueError(f"band must have b+1 >= 1, n >= 1 and D >= 1, got shape {tuple(band.shape)}")
-    return band.shape[-4] - 1, band.shape[-3], band.shape[-1]
-
-
-def _as_block_matrix(x: Tensor, n: int, D: int, batch_rank: int) -> tuple[Tensor, bool]:
-    """x (..., n, D) or (..., n, D, R) -> ((..., n, D, R), was_vector). Decided by the trailing
-    shape; when both readings fit (n == D), x is a vector iff it has ``batch_rank`` batch dims."""
-    if not isinstance(x, Tensor):
-        raise ValueError(f"right-hand side must be a tensor, got {type(x)}")
-    matrix = x.dim() >= 3 and tuple(x.shape[-3:-1]) == (n, D)
-    vector = x.dim() >= 2 and tuple(x.shape[-2:]) == (n, D)
-    if matrix and vector:
-        vector = x.dim() == batch_rank + 2
-    elif not (matrix or vector):
-        raise ValueError(
-            f"right-hand side must have shape (..., n, D) or (..., n, D, R) with n={n}, D={D}, got {tuple(x.shape)}"
-        )
-    return (x.unsqueeze(-1), True) if vector else (x, False)
-
-
-def block_banded_from_dense(A: Tensor, D: int, b: int) -> Tensor:
-    """Dense symmetric (..., nD, nD) -> lower block-band form (..., b+1, n, D, D) with
-    ``band[..., k, i] = A_{i, i-k}`` (the D×D block at block row i, block column i-k)."""
-    if D < 1 or b < 0:
-        raise ValueError(f"block size D must be >= 1 and block bandwidth b >= 0, got D={D}, b={b}")
-    if A.dim() < 2 or A.shape[-1] != A.shape[-2] or A.shape[-1] % D or A.shape[-1] == 0:
-        raise ValueError(f"A must have shape (..., nD, nD) with n >= 1 and D={D}, got {tuple(A.shape)}")
-    n = A.shape[-1] // D
-    blocks = A.reshape(*A.shape[:-2], n, D, n, D)  # blocks[..., i, :, j, :] = A_ij
-    band = A.new_zeros(*A.shape[:-2], b + 1, n, D, D)
-    for k in range(min(b, n - 1) + 1):
-        diag = torch.diagonal(blocks, offset=-k, dim1=-4, dim2=-2)  # (..., D, D, n-k): A_{i, i-k}, i >= k
-        band[..., k, k:, :, :] = diag.movedim(-1, -3)
-    return band
-
-
-def block_banded_to_dense(band: Tensor) -> Tensor:
-    """Lower block-band form (..., b+1, n, D, D) -> dense symmetric (..., nD, nD)."""
-    b, n, D = _check_block_band(band)
-    blocks = band.new_zeros(*band.shape[:-4], n, D, n, D)  # blocks[..., i, :, j, :] = A_ij
-    for k in range(min(b, n - 1) + 1):
-        lower = band[..., k, k:, :, :]  # (..., n-k, D, D): A_{i, i-k}
-        torch.diagonal(blocks, offset=-k, dim1=-4, dim2=-2).copy_(lower.movedim(-3, -1))
-        if k > 0:  # A_{i-k, i} = A_{i, i-k}ᵀ
-            torch.diagonal(blocks, offset=k, dim1=-4, dim2=-2).copy_(lower.mT.movedim(-3, -1))
-    return blocks.reshape(*band.shape[:-4], n * D, n * D)
-
-
-def block_banded_matvec(band: Tensor, x: Tensor) -> Tensor:
-    """A @ x from lower block-band form: band (..., b+1, n, D, D), x (..., n, D) or
-    (..., n, D, R) -> same shape as x (batch dims broadcast)."""
-    b, n, D = _check_block_band(band)
-    x, vector = _as_block_matrix(x, n, D, band.dim() - 4)
-    y = band[..., 0, :, :, :] @ x  # (..., n, D, R)
-    for k in range(1, min(b, n - 1) + 1):
-        lower = band[..., k, k:, :, :]  # (..., n-k, D, D): A_{i, i-k}, i >= k
-        y[..., k:, :, :] += lower @ x[..., :-k, :, :]
-        y[..., :-k, :, :] += lower.mT @ x[..., k:, :, :]
-    return y.squeeze(-1) if vector else y
 
 
 # Cyclic reduction stops once the rows left, N scalar unknowns in all, have B·N³ <= this (B the

@@ -1,21 +1,11 @@
-"""Cost terms of the demonstration-guided cost functional (paper eq. 10), and the protocol that
-a user's own term follows.
+"""The built-in cost terms of the demonstration-guided cost functional (paper eq. 10).
 
-Every term is a ``torch.nn.Module`` over batched joint trajectories ``traj`` (B, N, D) on
-t in [0, 1] (dt = 1/(N-1)), with fixed start ``traj[:, 0]`` and goal ``traj[:, -1]``. The
-planner calls :meth:`CostTerm.evaluate` with one shared :class:`TrajectoryKinematics` (one FK
-pass for every term) and an ``order``:
-
-* 0: the discretized cost (B,);
-* 1: and its gradient with respect to the waypoints, given as task-space gradients on the FK
-  samples (``point_gradient``, mapped to joints by one Jᵀ product for all terms together) and/or
-  as joint-space gradients (``joint_gradient``);
-* 2: and a positive-semidefinite Gauss–Newton curvature in the block-banded layout of the
-  second-order step (``curvature``, (B, b+1, N, D, D), lower block-band form:
-  ``curvature[:, k, i]`` is the D×D block of waypoints i and i−k; see :mod:`tgo.banded`).
-
-Public conveniences on every term: ``forward(traj) -> (B,)``, ``functional_gradient(traj) ->
-(B, N, D)`` (rows 0 and N−1 zero) and ``curvature(traj) -> (B, b+1, N, D, D)``.
+:class:`SmoothnessCost` (eqs. 19-23), :class:`DemonstrationCost` (eqs. 12-13),
+:class:`ObstacleCost` (eqs. 15-18) and :class:`ManipulabilityCost` (eqs. 24-25), each a
+:class:`tgo.cost_term.CostTerm`: its cost (B,), gradient (B, N, D) and Gauss–Newton curvature
+in lower block-band form (B, b+1, N, D, D). The protocol (:class:`CostTerm`,
+:class:`TermEvaluation`, :class:`TrajectoryKinematics`) is exported here as well, for terms of
+one's own; see :mod:`tgo.cost_term`.
 
 Weights are not part of the built-in terms: the planner multiplies them in, so a tuner can
 change them without rebuilding anything. A user's term carries a default ``weight``.
@@ -23,57 +13,24 @@ change them without rebuilding anything. A user's term carries a default ``weigh
 Example::
 
     import torch, tgo
-    from tgo.costs import CostTerm, TermEvaluation
 
     robot = tgo.Robot.builtin("planar3")
     traj = torch.zeros(1, 40, 3, dtype=torch.float64)
     smooth = tgo.SmoothnessCost()
     c, g, H = smooth(traj), smooth.functional_gradient(traj), smooth.curvature(traj)   # (1,), (1, 40, 3), (1, 2, 40, 3, 3)
-
-A term of one's own, a task-space via point (its gradient and curvature are checked against
-autograd in the tests)::
-
-    class ViaPoint(CostTerm):
-        # ½‖x_e(t_i) − target‖² at waypoint i: the end effector passes through a point
-
-        name = "via"
-        batched = ("target",)
-
-        def __init__(self, robot, target, index, weight=100.0):
-            super().__init__(robot, subsamples=1, weight=weight)
-            self.target, self.index = target, index            # (B or 1, P), waypoint index
-
-        def evaluate(self, tk, order=1):
-            err = tk.ee[:, self.index] - self.target            # (B, P)
-            out = TermEvaluation(0.5 * err.pow(2).sum(-1))
-            if order >= 1:
-                pg = tk.point_zeros()                           # (B, Nf, K, P)
-                pg[:, self.index * tk.subsamples, 0] = err
-                out.point_gradient = pg
-            if order >= 2:                                      # JᵀJ at that waypoint
-                J = tk.waypoint_jacobian(0)[:, self.index]      # (B, P, D)
-                out.curvature = tk.block_diagonal_at(self.index, J.mT @ J)
-            return out
-
-    demos = tgo.Demonstrations.load(tgo.data_path("planar_demos.npz")).align().resample(40)
-    guide = tgo.TrajectoryDistribution(robot, demos).condition()
-    via = ViaPoint(robot, guide.mean_ee[:, 20] + torch.tensor([0.0, 0.1], dtype=torch.float64), 20)
-    planner = tgo.Planner(robot, tgo.PlannerConfig(method="tgo"), terms=[via])
-    result = planner.plan(guide.mean_q, tgo.Scene.empty(robot.task_dim), guide)
-    result.costs["via"][:, -1]                                  # the via term's final value
 """
 
 from __future__ import annotations
 
-import copy
-import dataclasses
-
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 
-from .robot import KinematicState, Robot
+from .band_storage import add_bands
+from .clearance import body_clearance
+from .cost_term import CostTerm, TermEvaluation, TrajectoryKinematics, _zero_ends
+from .robot import Robot
 from .scene import Scene
-from .trajectory import time_step, upsample, upsample_transpose
+from .trajectory import time_step, upsample
 
 __all__ = [
     "TrajectoryKinematics",
@@ -89,195 +46,11 @@ __all__ = [
     "adjugate",
     "add_bands",
     "OBSTACLE_GRADIENTS",
+    "MANIPULABILITY_GRADIENTS",
 ]
 
-SPEED_EPS = 1e-6  # m/s; keeps ‖ẋ‖ differentiable where a body point is at rest
+SPEED_EPS = 1e-6  # m/s; keeps ‖ẋ‖ differentiable where a body sphere is at rest
 MANIP_EPS = 1e-12  # keeps √det(JJᵀ) differentiable at singularities
-
-
-def add_bands(a: Tensor | None, b: Tensor | None) -> Tensor | None:
-    """Sum of two lower block bands (…, b+1, N, D, D) of possibly different widths and
-    broadcastable batch shapes (None is zero)."""
-    if a is None:
-        return b
-    if b is None:
-        return a
-    if a.shape[-4] < b.shape[-4]:
-        a, b = b, a
-    if a.shape[-4] == b.shape[-4]:
-        return a + b
-    out = a.expand(torch.broadcast_shapes(a.shape[:-4], b.shape[:-4]) + a.shape[-4:]).clone()
-    out[..., : b.shape[-4], :, :, :] += b
-    return out
-
-
-@dataclasses.dataclass
-class TermEvaluation:
-    """What a cost term returns for a batch of B trajectories (N waypoints, D joints).
-
-    cost (B,); point_gradient (B, Nf, K, P) task-space gradients on the FK samples (point 0 the
-    end effector, 1..U the body spheres) or None; joint_gradient (B, N, D) or None (the
-    gradient is Jᵀ·point_gradient, through the upsampling, plus joint_gradient); curvature
-    (B, b+1, N, D, D) a symmetric positive-semidefinite Gauss–Newton curvature in lower
-    block-band form, or None (zero). Any leading 1 broadcasts over the batch."""
-
-    cost: Tensor
-    point_gradient: Tensor | None = None
-    joint_gradient: Tensor | None = None
-    curvature: Tensor | None = None
-
-
-@dataclasses.dataclass
-class TrajectoryKinematics:
-    """One FK pass over a trajectory upsampled ``subsamples`` times (waypoints included), and
-    the maps from task space to the waypoints that the terms share.
-
-    ``state.positions`` is (B, Nf, K, P) with Nf = (N-1)·S + 1; point 0 is the end effector,
-    points 1..U are the body spheres. Terms return task-space gradients on these samples and
-    :meth:`joint_gradient` maps them to the waypoints with one vector-Jacobian product."""
-
-    traj: Tensor  # (B, N, D)
-    subsamples: int
-    state: KinematicState | None
-
-    @classmethod
-    def compute(cls, robot: Robot | None, traj: Tensor, subsamples: int = 1, validate: bool = False) -> "TrajectoryKinematics":
-        if robot is None:
-            return cls(traj, subsamples, None)
-        fine = upsample(traj, subsamples)
-        return cls(traj, subsamples, robot.kinematics(fine, validate=validate))
-
-    @property
-    def dt(self) -> float:
-        return time_step(self.traj.shape[1])
-
-    @property
-    def ee(self) -> Tensor:
-        """End-effector positions at the waypoints, (B, N, P)."""
-        return self.state.positions[:, :: self.subsamples, 0]
-
-    @property
-    def body(self) -> Tensor:
-        """Body-point positions at every fine sample, (B, Nf, U, P)."""
-        return self.state.positions[:, :, 1:]
-
-    def point_zeros(self) -> Tensor:
-        """A zero task-space gradient (B, Nf, K, P) to fill in."""
-        return self.state.positions.new_zeros(self.state.positions.shape)
-
-    def joint_gradient(self, point_grads: Tensor) -> Tensor:
-        """(B, Nf, K, P) task-space gradients -> (B, N, D) waypoint gradients."""
-        return upsample_transpose(self.state.vjp(point_grads), self.subsamples)
-
-    def point_jacobian_products(self, point_vectors: Tensor, first: int = 0) -> Tensor:
-        """J_kᵀ a_k per point and fine sample (not summed): (B, Nf, K', P) -> (B, Nf, K', D) for
-        the points ``first .. first+K'-1`` (see :meth:`tgo.robot.KinematicState.point_vjp`)."""
-        return self.state.point_vjp(point_vectors, first)
-
-    def waypoint_jacobian(self, point: int = 0) -> Tensor:
-        """Positional Jacobian (B, N, P, D) of one point (0: the end effector) at the waypoints."""
-        st = self.state.every(self.subsamples)
-        J = st.jacobian_world(point)  # (B, N, 3, D)
-        axes = st.robot.task_axes
-        return J if axes == (0, 1, 2) else J[..., list(axes), :]
-
-    def sample_curvature(self, H: Tensor) -> Tensor:
-        """Per-sample joint-space curvatures H (B, Nf, D, D) -> the waypoint block band
-        (B, 2, N, D, D) (block diagonal (B, 1, N, D, D) without sub-samples): a sample at
-        fraction α of segment k depends on (1−α)·q_k + α·q_{k+1}, so it adds (1−α)²H, α²H and
-        α(1−α)H to the blocks (k, k), (k+1, k+1) and (k+1, k)."""
-        S = self.subsamples
-        if S == 1:
-            return H[:, None]
-        B, Nf, D = H.shape[0], H.shape[1], H.shape[-1]
-        N = (Nf - 1) // S + 1
-        a = torch.arange(S, dtype=H.dtype, device=H.device) / S
-        wts = torch.stack([(1 - a) ** 2, a**2, a * (1 - a)])  # (3, S)
-        seg = H[:, :-1].reshape(B, N - 1, S, D * D)
-        parts = torch.einsum("ws,bksx->wbkx", wts, seg).reshape(3, B, N - 1, D, D)
-        band = H.new_zeros(B, 2, N, D, D)
-        band[:, 0, :-1] = parts[0]
-        band[:, 0, 1:] += parts[1]
-        band[:, 0, -1] += H[:, -1]
-        band[:, 1, 1:] = parts[2]
-        return band
-
-    def block_diagonal_at(self, index: int, block: Tensor) -> Tensor:
-        """A block-diagonal band (B, 1, N, D, D) that is ``block`` (B, D, D) at waypoint ``index``
-        and zero elsewhere."""
-        N = self.traj.shape[1]
-        band = block.new_zeros(block.shape[0], 1, N, *block.shape[-2:])
-        band[:, 0, index] = block
-        return band
-
-
-def _zero_ends(g: Tensor) -> Tensor:
-    g = g.clone()
-    g[:, 0] = 0
-    g[:, -1] = 0
-    return g
-
-
-class CostTerm(nn.Module):
-    """Base class of the cost terms, and the protocol that a user's own term follows.
-
-    A term has a ``name`` (unique among the planner's terms; the key of its cost history), a
-    default ``weight`` (used where the planner is not given one, e.g. for a user's term),
-    ``needs_kinematics`` (False for terms of the joint values only), ``subsamples`` (the FK
-    samples per segment it needs: a term may use more or fewer than the planner's, but the
-    planner shares one FK pass, so every term it holds must use the planner's ``subsamples`` or
-    not need kinematics), and ``batched``: the names of attributes with a leading problem
-    dimension (B or 1), which :meth:`take` slices when the planner drops finished problems.
-
-    :meth:`evaluate` (tk, order) returns a :class:`TermEvaluation`: order 0 the cost, 1 and its
-    gradient, 2 and its curvature (None where it has none: a zero curvature is valid, and the
-    planner's damping then decides the step along it)."""
-
-    name = "cost"
-    needs_kinematics = True
-    batched: tuple[str, ...] = ()
-
-    def __init__(self, robot: Robot | None = None, subsamples: int = 1, weight: float = 1.0):
-        super().__init__()
-        self.robot = robot
-        self.subsamples = subsamples
-        self.weight = weight
-
-    def evaluate(self, tk: TrajectoryKinematics, order: int = 1) -> TermEvaluation:
-        raise NotImplementedError
-
-    def take(self, idx: Tensor) -> "CostTerm":
-        """This term restricted to problems ``idx``; data broadcast over the batch (B = 1) stays."""
-        out = copy.copy(self)
-        for name in self.batched:
-            value = getattr(self, name)
-            if isinstance(value, Scene):
-                setattr(out, name, value.take(idx))
-            elif isinstance(value, Tensor) and value.ndim > 0 and value.shape[0] > 1:
-                setattr(out, name, value[idx])
-        return out
-
-    def _kinematics(self, traj: Tensor) -> TrajectoryKinematics:
-        robot = self.robot if self.needs_kinematics else None
-        return TrajectoryKinematics.compute(robot, traj, self.subsamples, validate=True)
-
-    def forward(self, traj: Tensor) -> Tensor:
-        return self.evaluate(self._kinematics(traj), order=0).cost
-
-    def functional_gradient(self, traj: Tensor) -> Tensor:
-        """The gradient (B, N, D) that the planner uses (rows 0 and N−1 zero)."""
-        tk = self._kinematics(traj.detach())
-        ev = self.evaluate(tk, order=1)
-        g = torch.zeros_like(traj)
-        if ev.point_gradient is not None:
-            g = g + tk.joint_gradient(ev.point_gradient)
-        if ev.joint_gradient is not None:
-            g = g + ev.joint_gradient
-        return _zero_ends(g)
-
-    def curvature(self, traj: Tensor) -> Tensor | None:
-        """The Gauss–Newton curvature (B, b+1, N, D, D) over all waypoints (None: zero)."""
-        return self.evaluate(self._kinematics(traj.detach()), order=2).curvature
 
 
 def _difference_band(N: int, D: int, like: Tensor, scale: float) -> Tensor:
@@ -373,7 +146,8 @@ def collision_curvature(d: Tensor, margin: Tensor) -> Tensor:
     return torch.where(d < m, 1.0 / (m - 2 * d.clamp_max(0)), torch.zeros_like(d))
 
 
-OBSTACLE_GRADIENTS = ("exact", "functional")
+OBSTACLE_GRADIENTS = ("exact", "functional")  # the words of tgo.GradientSource
+MANIPULABILITY_GRADIENTS = ("exact", "functional", "autograd")
 
 
 class ObstacleCost(CostTerm):
@@ -383,7 +157,7 @@ class ObstacleCost(CostTerm):
 
     The cost is evaluated on the trajectory upsampled ``subsamples`` times, so obstacles are
     seen between waypoints as well. ``margin`` is a float or a tensor (B, N, U) of per-waypoint,
-    per-body-point margins (the paper's ε·σ_u^max(t), floored by a minimum margin); it is
+    per-body-sphere margins (the paper's ε·σ_u^max(t), floored by a minimum margin); it is
     interpolated to the fine samples.
 
     Gradient: with ``gradient="exact"`` (the default) the exact gradient of the discretized
@@ -428,8 +202,7 @@ class ObstacleCost(CostTerm):
         B, Nf = x.shape[:2]
         h = tk.dt / tk.subsamples
         m = self._margin(x, tk.traj.shape[1], tk.subsamples)
-        sd, sd_grad = self.scene.signed_distance(x)  # (B', Nf, U), (B', Nf, U, P)
-        d = sd - self.robot.radii(x)
+        d, sd_grad = body_clearance(self.robot, self.scene, x)  # (B', Nf, U), (B', Nf, U, P)
         c, dc = local_collision_cost(d, m)
         vel = torch.empty_like(x)
         vel[:, 1:-1] = (x[:, 2:] - x[:, :-2]) / (2 * h)
@@ -539,23 +312,23 @@ def manipulability(state, grad: bool = True) -> tuple[Tensor, Tensor | None, Ten
 
 class ManipulabilityCost(CostTerm):
     """c_man = −∫ √det(J Jᵀ) dt (eq. 24, with JJᵀ instead of the paper's JᵀJ, which is
-    singular for a redundant arm). Its gradient is analytic (:func:`manipulability`, from the
-    shared FK pass; ``gradient="autograd"`` differentiates a second FK pass instead). With
-    ``project=True`` it is projected onto the null space of the end-effector Jacobian,
-    (I − J⁺J)∇c (eq. 25), so it does not move the end effector to first order; that direction
-    is not the gradient of this cost, so the planner projects only with the paper's functional
-    gradients (``gradient: functional``). Its curvature is zero (None): the step along it is
+    singular for a redundant arm). ``gradient`` uses the planner's words
+    (:class:`tgo.GradientSource`): ``"exact"`` (the default) is the closed form
+    (:func:`manipulability`, from the shared FK pass); ``"autograd"`` differentiates a second FK
+    pass instead; ``"functional"`` is the paper's eq. 25, the exact gradient projected onto the
+    null space of the end-effector Jacobian, (I − J⁺J)∇c, so it does not move the end effector
+    to first order. That direction is not the gradient of this cost, so the planner uses it
+    only with the paper's functional gradients (``gradient: functional``). Its curvature is zero (None): the step along it is
     set by the other terms' curvature and the damping, and the demonstration term's JᵀΣ⁻¹J
     keeps it out of the end effector's way, as the projection does."""
 
     name = "man"
 
-    def __init__(self, robot: Robot, gradient: str = "analytic", project: bool = False):
+    def __init__(self, robot: Robot, gradient: str = "exact"):
         super().__init__(robot, 1)
-        if gradient not in ("analytic", "autograd"):
-            raise ValueError(f"manipulability cost: expected gradient 'analytic' or 'autograd', got '{gradient}'")
+        if gradient not in MANIPULABILITY_GRADIENTS:
+            raise ValueError(f"manipulability cost: expected gradient in {list(MANIPULABILITY_GRADIENTS)}, got '{gradient}'")
         self.gradient = gradient
-        self.project = bool(project)
 
     def _cost(self, traj: Tensor) -> tuple[Tensor, Tensor]:
         st = self.robot.kinematics(traj, validate=False)
@@ -578,7 +351,7 @@ class ManipulabilityCost(CostTerm):
             if order == 0:
                 return TermEvaluation(cost)
             g = -dman * dt
-        if self.project:
+        if self.gradient == "functional":
             null = torch.eye(J.shape[-1], dtype=J.dtype, device=J.device) - torch.linalg.pinv(J) @ J  # (B, N, D, D)
             g = (null @ g[..., None]).squeeze(-1)
         return TermEvaluation(cost, joint_gradient=_zero_ends(g))

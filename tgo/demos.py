@@ -57,6 +57,16 @@ def _first_nonfinite(a: np.ndarray) -> tuple[int, ...]:
     return tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
 
 
+def _finite_read_only(a: np.ndarray, what: str, where: str) -> np.ndarray:
+    """The 2-D array ``a``, made read-only; a ValueError names its first non-finite entry (row r,
+    column c) as ``where.format(r, c)``."""
+    if not np.isfinite(a).all():
+        r, c = _first_nonfinite(a)
+        raise ValueError(f"{what}: expected finite values, got {a[r, c]} {where.format(r, c)}")
+    a.setflags(write=False)
+    return a
+
+
 def _check_metadata(value: Any, where: str) -> None:
     """Metadata values: str, bool, int, finite float, or (nested) lists of those."""
     if isinstance(value, (str, bool, int)):
@@ -157,13 +167,7 @@ class Demonstrations:
                 raise ValueError(f"demonstrations: demo {i}: expected (T, D) with D={dof}, got {a.shape}")
             if a.shape[0] < 2:
                 raise ValueError(f"demonstrations: demo {i}: expected at least T=2 samples, got shape {a.shape}")
-            if not np.isfinite(a).all():
-                s, j = _first_nonfinite(a)
-                raise ValueError(
-                    f"demonstrations: demo {i}: expected finite values, got {a[s, j]} at sample {s} (joint {j})"
-                )
-            a.setflags(write=False)
-            trajs.append(a)
+            trajs.append(_finite_read_only(a, f"demonstrations: demo {i}", "at sample {0} (joint {1})"))
         self._trajs = trajs
         self._dof = int(dof)
 
@@ -173,13 +177,7 @@ class Demonstrations:
             c = _to_numpy(contexts, "demonstrations: contexts")
             if c.ndim != 2 or c.shape[0] != M or c.shape[1] < 1:
                 raise ValueError(f"demonstrations: contexts: expected (M, S) with M={M}, S >= 1, got {c.shape}")
-            if not np.isfinite(c).all():
-                i, j = _first_nonfinite(c)
-                raise ValueError(
-                    f"demonstrations: contexts: expected finite values, got {c[i, j]} for demo {i} (entry {j})"
-                )
-            c.setflags(write=False)
-            self._contexts = c
+            self._contexts = _finite_read_only(c, "demonstrations: contexts", "for demo {0} (entry {1})")
 
         if names is None:
             self._names = tuple(f"demo_{i:03d}" for i in range(M))

@@ -1,7 +1,7 @@
 """Distribution of demonstrated trajectories in task space, conditioned on a context (Sec. III-A).
 
 :class:`TrajectoryDistribution` maps M time-aligned demonstrations ``q (M, N, D)`` through the
-robot's forward kinematics to end-effector samples ``x_e (M, N, P)`` and body-point samples
+robot's forward kinematics to end-effector samples ``x_e (M, N, P)`` and body-sphere samples
 ``x_u (M, N, U, P)`` and models every time step and every point as a Gaussian (eqs. 1, 2, 11, 14).
 :meth:`TrajectoryDistribution.condition` gives the locally weighted, context-conditioned Gaussians
 (eqs. 3-9) as a batched :class:`ConditionalDistribution`: means, regularised covariances,
@@ -47,13 +47,24 @@ def _sym(A: Tensor) -> Tensor:
     return 0.5 * (A + A.transpose(-1, -2))
 
 
+def _axis_size(attr: str, axis: int, doc: str) -> property:
+    """A read-only property: the size of axis ``axis`` of the tensor ``self.<attr>``."""
+    return property(lambda self: getattr(self, attr).shape[axis], doc=doc)
+
+
+def _placement(attr: str) -> tuple[property, property]:
+    """Read-only ``dtype`` and ``device`` properties: those of the tensor ``self.<attr>``."""
+    return (property(lambda self: getattr(self, attr).dtype, doc=f"The dtype of ``{attr}``."),
+            property(lambda self: getattr(self, attr).device, doc=f"The device of ``{attr}``."))
+
+
 @dataclass
 class ConditionalDistribution:
     """Per-time-step Gaussians of the demonstrated trajectory for B contexts (all fields ``(B, ...)``).
 
     ``cov_*`` are regularised (see :class:`TrajectoryDistribution`), ``cov_*_raw`` are the plain
     conditional covariances of eq. 9. ``var_max_*`` are the largest diagonal elements of the
-    regularised covariances (a variance, in m^2: the paper's sigma^max). ``weights`` are the
+    regularised covariances (a variance, in m^2: the paper's sigma^max). ``kernel_weights`` are the
     normalised kernel weights (sum to 1 over the M demos). ``context`` is the (B, S) conditioning
     context, or None when unconditioned.
     """
@@ -66,7 +77,7 @@ class ConditionalDistribution:
     var_max_ee: Tensor  # (B, N)
     var_max_body: Tensor  # (B, N, U)
     mean_q: Tensor  # (B, N, D)
-    weights: Tensor  # (B, M)
+    kernel_weights: Tensor  # (B, M)
     cov_ee_raw: Tensor  # (B, N, P, P)
     cov_body_raw: Tensor  # (B, N, U, P, P)
     context: Tensor | None = None  # (B, S) or None
@@ -74,24 +85,12 @@ class ConditionalDistribution:
     def _tensors(self) -> dict[str, Tensor | None]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
-    @property
-    def batch_size(self) -> int:
-        return self.mean_ee.shape[0]
+    batch_size = _axis_size("mean_ee", 0, "B, the number of contexts.")
+    num_steps = _axis_size("mean_ee", 1, "N, the number of time steps.")
+    dtype, device = _placement("mean_ee")
 
     def __len__(self) -> int:
         return self.batch_size
-
-    @property
-    def num_steps(self) -> int:
-        return self.mean_ee.shape[1]
-
-    @property
-    def device(self) -> torch.device:
-        return self.mean_ee.device
-
-    @property
-    def dtype(self) -> torch.dtype:
-        return self.mean_ee.dtype
 
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> "ConditionalDistribution":
         """A copy on ``device`` and/or with floating ``dtype``."""
@@ -150,8 +149,8 @@ class TrajectoryDistribution:
     """Task-space distribution of M demonstrated trajectories, conditioned by locally weighted estimation.
 
     Args:
-        robot: an object with ``dof`` (D), ``task_dim`` (P), ``num_body_points`` (U), ``name``,
-            ``end_effector(q (..., D)) -> (x (..., P), J)`` and ``body_points(q) -> (x (..., U, P), J)``.
+        robot: an object with ``dof`` (D), ``task_dim`` (P), ``num_body_spheres`` (U), ``name``,
+            ``end_effector(q (..., D)) -> (x (..., P), J)`` and ``body_spheres(q) -> (x (..., U, P), J)``.
         demos: equal-length demonstrations, a :class:`~tgo.demos.Demonstrations` (already aligned
             and resampled) or a tensor ``(M, N, D)``. A tensor's dtype and device are used
             throughout; a Demonstrations gives float64 on the CPU unless ``dtype``/``device`` say otherwise.
@@ -194,12 +193,12 @@ class TrajectoryDistribution:
         dtype: torch.dtype | None = None,
         device: torch.device | str | None = None,
     ):
-        for attr in ("dof", "task_dim", "num_body_points", "end_effector", "body_points"):
+        for attr in ("dof", "task_dim", "num_body_spheres", "end_effector", "body_spheres"):
             if not hasattr(robot, attr):
                 raise ValueError(f"trajectory distribution: expected a robot with '{attr}', got {type(robot).__name__}")
         self.robot = robot
         name = getattr(robot, "name", "robot")
-        D, P, U = int(robot.dof), int(robot.task_dim), int(robot.num_body_points)
+        D, P, U = int(robot.dof), int(robot.task_dim), int(robot.num_body_spheres)
 
         # ---- options
         if not isinstance(floor_method, str) or floor_method not in FLOOR_METHODS:
@@ -260,36 +259,23 @@ class TrajectoryDistribution:
         # ---- task-space samples: one batched FK call for all M*N configurations
         qf = q.reshape(M * N, D)  # (M*N, D)
         x_ee, _ = robot.end_effector(qf)
-        x_body, _ = robot.body_points(qf)
+        x_body, _ = robot.body_spheres(qf)
         if tuple(x_ee.shape) != (M * N, P):
             raise ValueError(f"trajectory distribution: robot.end_effector: expected (M*N, P)=({M * N}, {P}), got {tuple(x_ee.shape)}")
         if tuple(x_body.shape) != (M * N, U, P):
             raise ValueError(
-                f"trajectory distribution: robot.body_points: expected (M*N, U, P)=({M * N}, {U}, {P}), got {tuple(x_body.shape)}"
+                f"trajectory distribution: robot.body_spheres: expected (M*N, U, P)=({M * N}, {U}, {P}), got {tuple(x_body.shape)}"
             )
         self.x_ee = x_ee.reshape(M, N, P).to(q)  # (M, N, P)
         self.x_body = x_body.reshape(M, N, U, P).to(q)  # (M, N, U, P)
 
     # ------------------------------------------------------------------ properties
-    @property
-    def num_demos(self) -> int:
-        return self.q.shape[0]
-
-    @property
-    def num_steps(self) -> int:
-        return self.q.shape[1]
-
-    @property
-    def dof(self) -> int:
-        return self.q.shape[2]
-
-    @property
-    def task_dim(self) -> int:
-        return self.x_ee.shape[2]
-
-    @property
-    def num_body_points(self) -> int:
-        return self.x_body.shape[2]
+    num_demos = _axis_size("q", 0, "M, the number of demonstrations.")
+    num_steps = _axis_size("q", 1, "N, the number of time steps.")
+    dof = _axis_size("q", 2, "D, the number of joints.")
+    task_dim = _axis_size("x_ee", 2, "P, the task-space dimension.")
+    num_body_spheres = _axis_size("x_body", 2, "U, the number of body spheres.")
+    dtype, device = _placement("q")
 
     @property
     def has_contexts(self) -> bool:
@@ -299,18 +285,10 @@ class TrajectoryDistribution:
     def context_dim(self) -> int | None:
         return None if self.contexts is None else self.contexts.shape[1]
 
-    @property
-    def dtype(self) -> torch.dtype:
-        return self.q.dtype
-
-    @property
-    def device(self) -> torch.device:
-        return self.q.device
-
     def __repr__(self) -> str:
         return (
             f"TrajectoryDistribution(M={self.num_demos}, N={self.num_steps}, D={self.dof}, P={self.task_dim}, "
-            f"U={self.num_body_points}, S={self.context_dim}, h={self.bandwidth}, cov_floor={self.cov_floor}, "
+            f"U={self.num_body_spheres}, S={self.context_dim}, h={self.bandwidth}, cov_floor={self.cov_floor}, "
             f"floor_method='{self.floor_method}')"
         )
 
@@ -404,7 +382,7 @@ class TrajectoryDistribution:
             var_max_ee=torch.diagonal(cov_ee_reg, dim1=-2, dim2=-1).amax(-1),  # (B, N)
             var_max_body=torch.diagonal(cov_body_reg, dim1=-2, dim2=-1).amax(-1),  # (B, N, U)
             mean_q=mu_q[:, :, 0],  # (B, N, D)
-            weights=w,
+            kernel_weights=w,
             cov_ee_raw=cov_ee_raw,
             cov_body_raw=cov_body_raw,
             context=s_out,

@@ -19,7 +19,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, Ellipse  # noqa: E402
 
-__all__ = ["COLORS", "plot_planar_scene", "plot_planar_panels", "plot_deviation_profiles", "plot_fig3", "plot_convergence"]
+__all__ = [
+    "COLORS", "plot_planar_scene", "plot_planar_panels", "plot_deviation_profiles", "plot_fig3", "plot_fig8", "plot_convergence",
+]
 
 COLORS = {"tgo": "tab:red", "chomp": "tab:blue", "initial": "m", "demos": "0.65", "mean": "k", "expert": "tab:green"}
 
@@ -133,6 +135,49 @@ def plot_fig3(path: str | Path, smoothness: Mapping[str, np.ndarray], deviation:
             patch.set_alpha(0.5)
         ax.set_title(label, fontsize=10)
         ax.grid(alpha=0.3, axis="y")
+    return _save(fig, path)
+
+
+def plot_fig8(path: str | Path, paths: dict, can: np.ndarray, obstacles: np.ndarray, context, title: str = "",
+              max_points: int = 4000) -> Path:
+    """Fig. 8-like figure: TCP paths (tgo red, CHOMP blue, initial prediction magenta) with the
+    obstacle (green) and can (orange) point clouds, in a 3-D view and a top view."""
+    rng = np.random.default_rng(0)
+
+    def thin(p):
+        return p if len(p) <= max_points else p[rng.choice(len(p), max_points, replace=False)]
+
+    obs, cn = thin(obstacles), thin(can)
+    fig = plt.figure(figsize=(11, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    if len(obs):
+        ax.scatter(obs[:, 0], obs[:, 1], obs[:, 2], s=1, c="tab:green", alpha=0.35, label="obstacles")
+    ax.scatter(cn[:, 0], cn[:, 1], cn[:, 2], s=1, c="tab:orange", alpha=0.5, label="can")
+    for name, p in paths.items():
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=COLORS.get(name), lw=2 if name != "initial" else 1.5,
+                ls="-" if name != "initial" else "--", label=name)
+    ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
+    ax.view_init(elev=28, azim=-130)
+    allp = np.concatenate([*paths.values(), cn], 0)
+    mid = 0.5 * (allp.min(0) + allp.max(0))
+    half = 0.5 * float((allp.max(0) - allp.min(0)).max())
+    ax.set_xlim(mid[0] - half, mid[0] + half), ax.set_ylim(mid[1] - half, mid[1] + half), ax.set_zlim(0, 2 * half)
+    ax.set_title("(a) 3-D view")
+    ax.legend(loc="upper left", fontsize=7)
+    ax2 = fig.add_subplot(1, 2, 2)
+    if len(obs):
+        ax2.scatter(obs[:, 0], obs[:, 1], s=1, c="tab:green", alpha=0.3)
+    ax2.scatter(cn[:, 0], cn[:, 1], s=1, c="tab:orange", alpha=0.5)
+    for name, p in paths.items():
+        ax2.plot(p[:, 0], p[:, 1], color=COLORS.get(name), lw=2 if name != "initial" else 1.5,
+                 ls="-" if name != "initial" else "--", label=name)
+    ax2.plot(*np.asarray(context)[:2], "k+", ms=10, label="can axis")
+    ax2.set_aspect("equal")
+    ax2.set_xlabel("x [m]"), ax2.set_ylabel("y [m]")
+    ax2.set_title("(b) top view")
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=7)
+    fig.suptitle(title)
     return _save(fig, path)
 
 

@@ -26,7 +26,7 @@ Example::
     import torch, tgo
     from tgo.kinematics import KinematicTree
     robot = tgo.Robot.builtin("panda")
-    tree = KinematicTree.from_urdf(robot._urdf)
+    tree = KinematicTree.from_urdf(robot.urdf)
     q = torch.zeros(8, tree.dof, dtype=torch.float64)      # (Bf, D)
     T = tree.forward(q)                                    # (F, Bf, 4, 4)
     R, t = tree.forward_rt(q)                              # (F, Bf, 3, 3), (F, Bf, 3)
@@ -35,129 +35,19 @@ Example::
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import xml.etree.ElementTree as ET
 from typing import Sequence
 
 import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["KinematicTree", "JointSpec", "parse_urdf_joints", "rpy_to_matrix"]
+from .urdf import JointSpec, build_chain, chain_frames, parse_urdf_joints
 
-_JOINT_KINDS = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic", "fixed": "fixed"}
-
-
-# ---------------------------------------------------------------------- float64 URDF parsing
-def rpy_to_matrix(rpy: Sequence[float]) -> np.ndarray:
-    """URDF roll-pitch-yaw (rad) -> rotation matrix (3, 3), R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    r, p, y = (float(v) for v in rpy)
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ],
-        dtype=np.float64,
-    )
+__all__ = ["KinematicTree"]
 
 
-def _vector(elem, attr: str, default: Sequence[float], what: str) -> np.ndarray:
-    text = None if elem is None else elem.get(attr)
-    if text is None:
-        return np.asarray(default, dtype=np.float64)
-    try:
-        v = np.asarray([float(s) for s in text.split()], dtype=np.float64)
-    except ValueError:
-        v = np.zeros(0)
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
-        raise ValueError(f"kinematics: {what}: expected 3 finite numbers in {attr}=\"{text}\"")
-    return v
-
-
-def _origin_matrix(elem, what: str) -> np.ndarray:
-    """(4, 4) transform of the ``<origin>`` child of ``elem`` (identity without one)."""
-    T = np.eye(4)
-    o = elem.find("origin")
-    if o is not None:
-        T[:3, :3] = rpy_to_matrix(_vector(o, "rpy", (0.0, 0.0, 0.0), what))
-        T[:3, 3] = _vector(o, "xyz", (0.0, 0.0, 0.0), what)
-    return T
-
-
-@dataclasses.dataclass(frozen=True)
-class JointSpec:
-    """One URDF joint in float64: ``kind`` in revolute/prismatic/fixed (continuous -> revolute),
-    ``origin`` (4, 4) of the child link in the parent link's frame, unit ``axis`` (3,) in the
-    child link's frame, ``mimic`` ``(leader joint, multiplier, offset)`` of its ``<mimic>`` tag or
-    None."""
-
-    name: str
-    kind: str
-    parent: str
-    child: str
-    origin: np.ndarray
-    axis: np.ndarray
-    mimic: tuple[str, float, float] | None
-
-
-def parse_urdf_joints(urdf: str) -> tuple[dict[str, JointSpec], dict[str, np.ndarray]]:
-    """Parse a URDF text in float64: ``{child link: JointSpec}`` and ``{link: (4, 4)}`` for links
-    that carry a (non-standard) ``<origin>`` of their own, which pytorch-kinematics applies
-    before the joint origin."""
-    try:
-        root = ET.fromstring(urdf)
-    except ET.ParseError as exc:
-        raise ValueError(f"kinematics: could not parse URDF: {exc}") from exc
-    if root.tag != "robot":
-        raise ValueError(f"kinematics: expected a URDF <robot> element, got <{root.tag}>")
-    joints: dict[str, JointSpec] = {}
-    for j in root.findall("joint"):
-        name = j.get("name")
-        what = f"joint '{name}'"
-        raw = j.get("type")
-        if raw not in _JOINT_KINDS:
-            raise ValueError(f"kinematics: {what}: unsupported joint type '{raw}', expected one of {sorted(_JOINT_KINDS)}")
-        parent, child = j.find("parent"), j.find("child")
-        if parent is None or child is None or parent.get("link") is None or child.get("link") is None:
-            raise ValueError(f"kinematics: {what}: expected <parent link=...> and <child link=...>")
-        axis = _vector(j.find("axis"), "xyz", (1.0, 0.0, 0.0), what)  # URDF default axis: x
-        norm = float(np.linalg.norm(axis))
-        if _JOINT_KINDS[raw] != "fixed" and not norm > 0:
-            raise ValueError(f"kinematics: {what}: the joint axis must not be zero")
-        spec = JointSpec(
-            name=name,
-            kind=_JOINT_KINDS[raw],
-            parent=parent.get("link"),
-            child=child.get("link"),
-            origin=_origin_matrix(j, what),
-            axis=axis / norm if norm > 0 else axis,
-            mimic=_mimic_tag(j.find("mimic"), what),
-        )
-        if spec.child in joints:
-            other = joints[spec.child].name
-            raise ValueError(f"kinematics: link '{spec.child}' is the child of two joints ('{other}', '{name}')")
-        joints[spec.child] = spec
-    link_origins = {
-        l.get("name"): _origin_matrix(l, f"link '{l.get('name')}'") for l in root.findall("link") if l.find("origin") is not None
-    }
-    return joints, link_origins
-
-
-def _mimic_tag(elem, what: str) -> tuple[str, float, float] | None:
-    if elem is None:
-        return None
-    try:
-        mult, off = float(elem.get("multiplier", 1.0)), float(elem.get("offset", 0.0))
-    except ValueError:
-        raise ValueError(f"kinematics: {what}: <mimic> multiplier/offset are not numbers") from None
-    if elem.get("joint") is None or not (math.isfinite(mult) and math.isfinite(off)):
-        raise ValueError(f"kinematics: {what}: expected <mimic joint=... multiplier=... offset=...> with finite numbers")
-    return elem.get("joint"), mult, off
-
-
+# ---------------------------------------------------------------------- joint motions
 def _mimic_leader(name: str, joints: dict, mimics: dict) -> tuple[str | None, float, float]:
     """The independent joint that mimic joint ``name`` follows (through chains of mimics) and the
     composed multiplier and offset; leader None when the chain ends at a fixed joint."""
@@ -310,24 +200,23 @@ class KinematicTree:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_urdf(cls, urdf: str, compile: bool = False) -> "KinematicTree":
+    def from_urdf(cls, urdf: str, compile: bool = False, chain=None) -> "KinematicTree":
         """The tree of a URDF text, in pytorch-kinematics' joint and frame orders.
 
-        The pytorch-kinematics chain is built only for its orders (``get_joint_parameter_names``,
-        ``idx_to_frame``, ``_direct_parent_idx``); every number comes from a float64 parse of the
-        text (:func:`parse_urdf_joints`). A movable joint with a ``<mimic>`` tag is not a DOF: its
-        frame follows the leader joint (multiplier·q + offset); pytorch-kinematics would treat it
-        as an independent joint, so it is taken out of the joint order."""
+        The pytorch-kinematics chain (``chain``, or built from the text by
+        :func:`tgo.urdf.build_chain`) gives only the orders (``get_joint_parameter_names``,
+        ``idx_to_frame``, ``parents_indices``); every number comes from a float64 parse of the
+        text (:func:`tgo.urdf.parse_urdf_joints`). A movable joint with a ``<mimic>`` tag is not a
+        DOF: its frame follows the leader joint (multiplier·q + offset); pytorch-kinematics would
+        treat it as an independent joint, so it is taken out of the joint order."""
         joints, link_origins = parse_urdf_joints(urdf)
-        import pytorch_kinematics as pk
-
-        try:
-            chain = pk.build_chain_from_urdf(urdf)
-        except Exception as exc:  # its parser raises many kinds of errors
-            raise ValueError(f"kinematics: pytorch-kinematics could not build a chain from the URDF: {exc!r}") from exc
-        F = int(chain._num_frames)
-        names = [chain.idx_to_frame[i] for i in range(F)]
-        parents = [int(p) for p in chain._direct_parent_idx.tolist()]
+        if chain is None:
+            try:
+                chain = build_chain(urdf)
+            except ValueError as exc:
+                raise ValueError(f"kinematics: {exc}") from exc
+        names, parents = chain_frames(chain)
+        F = len(names)
         mimics = {s.name: s.mimic for s in joints.values() if s.mimic is not None and s.kind != "fixed"}
         joint_names = [n for n in chain.get_joint_parameter_names() if n not in mimics]
         frame_joint, origins, mimic = [-1] * F, np.zeros((F, 4, 4)), []

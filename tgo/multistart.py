@@ -31,7 +31,9 @@ import dataclasses
 import torch
 from torch import Tensor
 
-from .planner import Planner, PlanResult, Weights
+from .planner import Planner
+from .plan_result import PlanResult
+from .problems import take_guide, take_scene, take_weights
 from .scene import Scene
 
 __all__ = ["MultiStartResult", "plan_multistart", "multistart_initial", "smooth_perturbations", "demo_base", "MODES"]
@@ -109,7 +111,7 @@ def multistart_initial(planner: Planner, init: Tensor, guide=None, seeds: int = 
     they coincide). Seed 0 is the base itself; seeds 1..S−1 add :func:`smooth_perturbations`.
 
     About "demos": a :class:`tgo.ConditionalDistribution` holds task-space statistics only (end
-    effector and body points: ``cov_ee``, ``var_max_ee``, ...) and the mean joint trajectory
+    effector and body spheres: ``cov_ee``, ``var_max_ee``, ...) and the mean joint trajectory
     ``mean_q``; there is no joint-space covariance to scale the perturbations by. So "demos" is
     ``mean_q`` plus the same smooth perturbation, with one caveat that makes it follow the demo
     spread: the perturbation goes through the planner's metric, and for ``method="tgo"`` with a
@@ -134,33 +136,6 @@ def multistart_initial(planner: Planner, init: Tensor, guide=None, seeds: int = 
     return starts.reshape(B * S, N, D)
 
 
-def _take_guide(guide, problems: Tensor, B: int):
-    """The guide's distributions for the rows of ``problems`` (a batch-1 guide is shared)."""
-    if guide is None or guide.mean_ee.shape[0] == 1:
-        return guide
-    if guide.mean_ee.shape[0] != B:
-        raise ValueError(f"guide: expected a batch of 1 or {B} distributions, got {guide.mean_ee.shape[0]}")
-    values = {f.name: getattr(guide, f.name) for f in dataclasses.fields(guide)}
-    return type(guide)(**{k: None if v is None else v[problems] for k, v in values.items()})
-
-
-def _take_weights(weights, problems: Tensor, B: int):
-    """Per-problem weights (B, 4) for the rows of ``problems``; shared weights stay as they are."""
-    if weights is None or isinstance(weights, Weights):
-        return weights  # the same for every problem
-    w = torch.as_tensor(weights)
-    if w.ndim == 2 and w.shape[0] == B and B > 1:
-        return w[problems.to(w.device)]
-    return w  # (4,) or (1, 4): broadcast; a wrong shape is reported by the planner
-
-
-def _take_scene(scene: Scene, problems: Tensor) -> Scene:
-    if scene.batch_size == 1:
-        return scene
-    device = next((p["valid"].device for p in scene.primitives.values()), problems.device)
-    return scene.take(problems.to(device))
-
-
 def _plan_in_rounds(planner: Planner, starts: Tensor, scene: Scene, guide, weights, B: int, S: int, every: int):
     """Plan the B·S seeds ``every`` iterations at a time; after each round a problem with a
     feasible seed (or whose seeds all converged) stops. Returns trajectories, final costs,
@@ -177,7 +152,7 @@ def _plan_in_rounds(planner: Planner, starts: Tensor, scene: Scene, guide, weigh
     while ran < planner.config.iterations and bool(active.any()):
         rows = active[problem].nonzero().squeeze(1)
         p = problem[rows]
-        res = sub.plan(traj[rows], _take_scene(scene, p), _take_guide(guide, p, B), _take_weights(weights, p, B))
+        res = sub.plan(traj[rows], take_scene(scene, p), take_guide(guide, p, B), take_weights(weights, p, B))
         traj[rows] = res.trajectory
         cost[rows] = res.cost[:, -1]
         ok[rows] = res.collision_free & res.within_limits
@@ -219,7 +194,7 @@ def plan_multistart(planner: Planner, init: Tensor, scene: Scene, guide=None, we
         res = None
     else:
         p = torch.arange(B, device=init.device).repeat_interleave(S)  # problem of every row
-        res = planner.plan(starts, _take_scene(scene, p), _take_guide(guide, p, B), _take_weights(weights, p, B),
+        res = planner.plan(starts, take_scene(scene, p), take_guide(guide, p, B), take_weights(weights, p, B),
                            callback=callback)
         traj_all, final, ok = res.trajectory, res.cost[:, -1], res.collision_free & res.within_limits
         ran = int(res.cost.shape[1] - 1)

@@ -1,9 +1,9 @@
 """Write Rerun ``.rrd`` files for tgo experiments (never a viewer, never a socket).
 
 A :class:`Recording` wraps one :class:`rerun.RecordingStream` whose only sink is a
-file (``RecordingStream.save(path)``, the file sink of rerun-sdk 0.41). Nothing here
-spawns a viewer or opens a network connection; open the file afterwards with
-``rerun file.rrd``. Inputs are numpy arrays or torch tensors. The first task-space input
+file (``RecordingStream.save(path)``, the file sink of rerun-sdk 0.41;
+:class:`tgo.rerun_stream.TaskSpaceStream`). Nothing here spawns a viewer or opens a network
+connection; open the file afterwards with ``rerun file.rrd``. Inputs are numpy arrays or torch tensors. The first task-space input
 fixes the recording's P: a planar robot (P = 2) is logged with 2-D archetypes
 (``Points2D``, ``LineStrips2D``; covariance ellipses as closed line strips), a spatial one
 (P = 3) with 3-D ones; mixing the two raises ``ValueError``.
@@ -12,7 +12,7 @@ On :meth:`Recording.close` a blueprint (:meth:`Recording.blueprint`) is sent wit
 so the native and the web viewer open the file the same way: the scene view (2-D or 3-D,
 framed on the logged data) takes three quarters of the width, one plot per planner with its
 weighted cost terms and their total stacks on the right, and the time panel opens on ``iteration``.
-:func:`read_blueprint` reads it back.
+:func:`read_blueprint` reads it back (both in :mod:`tgo.blueprint`).
 
 Example::
 
@@ -26,7 +26,7 @@ Example::
         rec.log_iterations("tgo", ee_history)               # (T, N, P) on timeline "iteration"
         rec.log_costs("tgo", {"smooth": s, "obs": o, "man": m}, weights={"man": 0.0})  # man: not logged
         rec.log_arm("tgo", link_points)                     # (N, L, P) on timeline "waypoint"
-        rec.log_body("tgo", body_points, radii)             # (N, U, P), (U,) on timeline "waypoint"
+        rec.log_body("tgo", body_spheres, radii)             # (N, U, P), (U,) on timeline "waypoint"
         rec.log_plan("chomp", robot, result)                # a tgo.PlanResult: its history, costs, final path, arm, body
     info = read_recording("planar.rrd")
     # {"entities": ["costs/tgo/obs", ..., "world/plans/tgo/ee"],
@@ -67,289 +67,37 @@ column-wise, i.e. the costs). Notes on rerun-sdk 0.41: the scalar archetype is
 from __future__ import annotations
 
 from pathlib import Path
-from types import TracebackType
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
+
+from .blueprint import read_blueprint
+from .drawing import (
+    COLORS,
+    PLAN_COLORS,
+    ArrayLike,
+    _box_outlines,
+    _check_ndim,
+    _np,
+    _rotmat_to_quat_xyzw,
+    _z_to,
+    covariance_ellipsoids,
+    covariance_outlines,
+)
+from .rerun_stream import TaskSpaceStream
 
 __all__ = ["COLORS", "PLAN_COLORS", "Recording", "read_blueprint", "read_recording"]
 
-# RGB(A) defaults, uint8.
-COLORS: dict[str, tuple[int, ...]] = {
-    "demo": (150, 150, 150, 160),
-    "mean": (0, 0, 0, 255),
-    "covariance": (90, 90, 90, 60),
-    "covariance_outline": (110, 110, 110, 110),
-    "obstacle": (70, 70, 70, 255),
-    "scene": (150, 150, 150, 255),
-    "points": (40, 170, 60, 255),
-    "path": (230, 150, 0, 255),
-}
-PLAN_COLORS: dict[str, tuple[int, ...]] = {
-    "tgo": (220, 30, 30, 255),
-    "chomp": (30, 80, 220, 255),
-    "initial": (200, 0, 200, 255),
-    "init": (200, 0, 200, 255),
-}
-_PALETTE: tuple[tuple[int, ...], ...] = (
-    (230, 150, 0, 255),
-    (0, 160, 160, 255),
-    (140, 90, 40, 255),
-    (120, 60, 200, 255),
-)
 
-ArrayLike = Any  # numpy array, torch tensor, or nested sequence
-
-
-def _np(x: ArrayLike) -> np.ndarray:
-    """numpy float64 copy of a numpy array / torch tensor / sequence."""
-    if hasattr(x, "detach"):  # torch tensor, without importing torch here
-        x = x.detach().cpu().numpy()
-    return np.asarray(x, dtype=np.float64)
-
-
-def _check_ndim(a: np.ndarray, ndim: int, name: str, layout: str) -> None:
-    if a.ndim != ndim:
-        raise ValueError(f"{name}: expected shape {layout}, got {a.shape}")
-
-
-def _rotmat_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
-    """(K, 3, 3) proper rotation matrices -> (K, 4) unit quaternions (x, y, z, w)."""
-    K = R.shape[0]
-    q = np.empty((K, 4))
-    tr = np.trace(R, axis1=1, axis2=2)
-    for k in range(K):
-        m = R[k]
-        if tr[k] > 0.0:
-            s = 2.0 * np.sqrt(tr[k] + 1.0)
-            q[k] = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
-        elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-            s = 2.0 * np.sqrt(max(1.0 + m[0, 0] - m[1, 1] - m[2, 2], 1e-300))
-            q[k] = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-        elif m[1, 1] > m[2, 2]:
-            s = 2.0 * np.sqrt(max(1.0 + m[1, 1] - m[0, 0] - m[2, 2], 1e-300))
-            q[k] = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-        else:
-            s = 2.0 * np.sqrt(max(1.0 + m[2, 2] - m[0, 0] - m[1, 1], 1e-300))
-            q[k] = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
-
-
-def _z_to(a: np.ndarray) -> np.ndarray:
-    """A rotation matrix whose third column is the unit vector ``a``."""
-    a = a / np.linalg.norm(a)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(helper, a)
-    x /= np.linalg.norm(x)
-    return np.stack([x, np.cross(a, x), a], 1)
-
-
-def covariance_ellipsoids(
-    cov: ArrayLike, n_sigma: float = 1.0, flat_half_size: float = 1e-3
-) -> tuple[np.ndarray, np.ndarray]:
-    """Half-sizes (K, 3) and quaternions (K, 4, xyzw) of ``n_sigma`` ellipsoids of (K, P, P) covariances.
-
-    Half-sizes are ``n_sigma * sqrt(eigenvalues)`` (negative round-off clipped to 0), the
-    rotation's columns are the eigenvectors (made right-handed). For P = 2 the ellipse is
-    embedded in the z = 0 plane with z half-size ``flat_half_size``.
-    """
-    C = _np(cov)
-    if C.ndim != 3 or C.shape[1] != C.shape[2] or C.shape[1] not in (2, 3):
-        raise ValueError(f"cov: expected shape (N, P, P) with P in (2, 3), got {C.shape}")
-    K, P, _ = C.shape
-    C = 0.5 * (C + np.swapaxes(C, 1, 2))
-    evals, evecs = np.linalg.eigh(C)
-    half = float(n_sigma) * np.sqrt(np.clip(evals, 0.0, None))
-    R = np.zeros((K, 3, 3))
-    R[:, :P, :P] = evecs
-    if P == 2:
-        R[:, 2, 2] = 1.0
-        half = np.concatenate([half, np.full((K, 1), float(flat_half_size))], axis=1)
-    flip = np.linalg.det(R) < 0.0
-    R[flip, :, 0] *= -1.0  # flipping an eigenvector keeps the ellipsoid, fixes det = +1
-    return half, _rotmat_to_quat_xyzw(R)
-
-
-def covariance_outlines(mean: ArrayLike, cov: ArrayLike, n_sigma: float = 1.0, segments: int = 32) -> np.ndarray:
-    """Closed outlines (K, segments + 1, 2) of the ``n_sigma`` ellipses of (K, 2, 2) covariances
-    centred at ``mean`` (K, 2): the points mu + V diag(n_sigma sqrt(eigenvalues)) (cos t, sin t)."""
-    mu, C = _np(mean), _np(cov)
-    if C.ndim != 3 or C.shape[1:] != (2, 2) or mu.shape != (C.shape[0], 2):
-        raise ValueError(f"cov: expected (K, 2, 2) with mean (K, 2), got {C.shape} and {mu.shape}")
-    evals, evecs = np.linalg.eigh(0.5 * (C + np.swapaxes(C, 1, 2)))
-    half = float(n_sigma) * np.sqrt(np.clip(evals, 0.0, None))  # (K, 2)
-    t = np.linspace(0.0, 2.0 * np.pi, int(segments) + 1)
-    circle = np.stack([np.cos(t), np.sin(t)], -1)  # (S+1, 2)
-    return mu[:, None, :] + np.einsum("kij,kj,sj->ksi", evecs, half, circle)
-
-
-def _box_outlines(centers: np.ndarray, half_sizes: np.ndarray, rotations: np.ndarray) -> np.ndarray:
-    """Closed outlines (K, 5, 2) of oriented 2-D boxes: centers (K, 2), half sizes (K, 2), rotations (K, 2, 2)."""
-    signs = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0], [1.0, 1.0]])
-    return centers[:, None, :] + np.einsum("kij,ckj->kci", rotations, signs[:, None, :] * half_sizes[None])
-
-
-# draw order of the 2-D layers (higher on top): obstacles, covariance, demonstrations, paths, arm
-_ORDER_2D = {"obstacle": 5.0, "covariance": 10.0, "demo": 15.0, "path": 20.0, "arm": 25.0, "joints": 30.0}
-# 3-D eye: from the front right, above, at this many scene diagonals from the scene's centre
-_EYE_DIRECTION = np.array([1.0, -0.8, 0.6])
-_EYE_DISTANCE = 0.9
-_SCENE_SHARE = 3.0  # the scene view's column share against 1 for the plots
-
-
-class Recording:
-    """One Rerun recording written to ``path`` (an ``.rrd`` file); see the module docstring.
-
-    Parameters
-    ----------
-    path:
-        Output ``.rrd`` file (parent directories are created).
-    application_id:
-        Rerun application id (recordings are grouped by it in the viewer; the blueprint belongs to it).
-    recording_name:
-        Optional human-readable recording name (a recording property).
-    line_radius:
-        Default radius (m) of line strips; point radii default to twice this.
-    dims:
-        P, the task-space dimension (2 or 3); default: that of the first task-space input.
-    """
-
-    def __init__(
-        self,
-        path: str | Path,
-        application_id: str = "tgo",
-        recording_name: str | None = None,
-        *,
-        line_radius: float = 0.004,
-        dims: int | None = None,
-    ) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.line_radius = float(line_radius)
-        self._plan_colors: dict[str, tuple[int, ...]] = {}
-        # default_enabled=True: written even if the global rerun default is "off"; the
-        # RERUN=off environment variable still disables logging (save() then warns).
-        self.stream = rr.RecordingStream(application_id, default_enabled=True)
-        self.stream.save(self.path)  # file sink only: no viewer, no gRPC
-        self._closed = False
-        self._blueprint_sent = False
-        self.dims: int | None = None
-        self._lo: np.ndarray | None = None  # (P,) bounds of the world data
-        self._hi: np.ndarray | None = None
-        self._plots: dict[str, list[str]] = {}  # plot title -> cost entities
-        self._last_iteration: int | None = None
-        self._plans_per_iteration = False
-        self._waypoints = False
-        if recording_name is not None:
-            self.stream.send_recording_name(recording_name)
-        if dims is not None:
-            self._set_dims(int(dims))
-
-    # ------------------------------------------------------------------ lifecycle
-    def __enter__(self) -> Recording:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc_val: BaseException | None,
-        exc_tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
-    def close(self) -> None:
-        """Send the blueprint (unless :meth:`send_blueprint` did), flush and disconnect the
-        file sink (writes the RRD footer). Idempotent."""
-        if self._closed:
-            return
-        if not self._blueprint_sent:
-            self.send_blueprint()
-        self._closed = True
-        self.stream.flush()
-        self.stream.disconnect()
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def _rec(self) -> rr.RecordingStream:
-        if self._closed:
-            raise RuntimeError(f"Recording {self.path} is closed")
-        return self.stream
-
-    def plan_color(self, name: str) -> tuple[int, ...]:
-        """Default color of a plan/arm named ``name`` (tgo red, chomp blue, initial magenta, ...)."""
-        key = name.lower()
-        if key in PLAN_COLORS:
-            return PLAN_COLORS[key]
-        if key not in self._plan_colors:
-            self._plan_colors[key] = _PALETTE[len(self._plan_colors) % len(_PALETTE)]
-        return self._plan_colors[key]
-
-    # ------------------------------------------------------------------ task space
-    def _set_dims(self, P: int) -> None:
-        if P not in (2, 3):
-            raise ValueError(f"dims: expected P = 2 or 3, got {P}")
-        self.dims = P
-        if P == 3:
-            view = rr.ViewCoordinates.RIGHT_HAND_Z_UP
-        else:  # 2-D views draw y downwards: mirror it so that y points up on screen
-            view = rr.Transform3D(mat3x3=np.diag([1.0, -1.0, 1.0]))
-        self._rec().log("world", view, static=True)
-
-    def _task(self, x: ArrayLike, name: str, ndim: int | None = None, layout: str = "") -> np.ndarray:
-        """``x`` as float64 with last axis P (fixing the recording's P on first use)."""
-        a = _np(x)
-        if a.ndim == 0 or a.shape[-1] not in (2, 3):
-            raise ValueError(f"{name}: last axis must be P = 2 or 3, got shape {a.shape}")
-        if self.dims is None:
-            self._set_dims(a.shape[-1])
-        elif a.shape[-1] != self.dims:
-            raise ValueError(f"{name}: this recording has P = {self.dims} task axes, got shape {a.shape}")
-        if ndim is not None:
-            _check_ndim(a, ndim, name, layout)
-        return a
-
-    def _extend(self, points: np.ndarray, radii: np.ndarray | float = 0.0) -> None:
-        """Grow the bounds of the world data by ``points`` (..., P) with ``radii`` (...,)."""
-        flat = points.reshape(-1, points.shape[-1])
-        r = np.broadcast_to(np.asarray(radii, dtype=np.float64), points.shape[:-1]).reshape(-1, 1)
-        ok = np.isfinite(flat).all(1)
-        if not ok.any():
-            return
-        lo, hi = (flat[ok] - r[ok]).min(0), (flat[ok] + r[ok]).max(0)
-        self._lo = lo if self._lo is None else np.minimum(self._lo, lo)
-        self._hi = hi if self._hi is None else np.maximum(self._hi, hi)
-
-    def _strips(self, strips, color, radius: float, layer: str, labels=None):
-        """Line strips (each (n, P)) of this recording's dimension."""
-        if self.dims == 2:
-            return rr.LineStrips2D(strips, colors=[color], radii=[radius], labels=labels, draw_order=_ORDER_2D[layer])
-        return rr.LineStrips3D(strips, colors=[color], radii=[radius], labels=labels)
-
-    def _points(self, points: np.ndarray, color, radii, layer: str):
-        if self.dims == 2:
-            return rr.Points2D(points, colors=[color], radii=radii, draw_order=_ORDER_2D[layer])
-        return rr.Points3D(points, colors=[color], radii=radii)
-
-    def _spheres(self, centers: np.ndarray, radii: np.ndarray, color):
-        """Spheres as points with radii in metres: shaded spheres in 3-D (``Points3D``, far
-        cheaper to draw than ellipsoid meshes), discs in 2-D (``Points2D``)."""
-        if self.dims == 2:
-            return rr.Points2D(centers, radii=radii, colors=[color], draw_order=_ORDER_2D["obstacle"])
-        return rr.Points3D(centers, radii=radii, colors=[color])
+class Recording(TaskSpaceStream):
+    """tgo's entities in one Rerun recording written to ``path`` (an ``.rrd`` file); see the module
+    docstring for their layout. ``path``, ``application_id``, ``recording_name``, ``line_radius``
+    and ``dims`` are those of :class:`tgo.rerun_stream.TaskSpaceStream`."""
 
     # ------------------------------------------------------------------ static data
-    def log_path(
-        self,
-        name: str,
-        path: ArrayLike,
-        entity: str | None = None,
-        color: Sequence[int] | None = None,
-        radius: float | None = None,
-    ) -> str:
+    def log_path(self, name: str, path: ArrayLike, entity: str | None = None, color: Sequence[int] | None = None,
+                 radius: float | None = None) -> str:
         """Static line strip of an (N, P) path at ``entity`` (default ``world/paths/{name}``)."""
         p = self._task(path, "path", 2, "(N, P)")
         entity = entity or f"world/paths/{name}"
@@ -358,12 +106,8 @@ class Recording:
         self._rec().log(entity, self._strips([p], col, radius or self.line_radius, "path", labels=[name]), static=True)
         return entity
 
-    def log_demonstrations(
-        self,
-        ee_paths: ArrayLike,
-        entity: str = "world/demos",
-        color: Sequence[int] | None = None,
-    ) -> None:
+    def log_demonstrations(self, ee_paths: ArrayLike, entity: str = "world/demos",
+                           color: Sequence[int] | None = None) -> None:
         """Static EE paths of M demonstrations (M, N, P): one line strip per demo at ``{entity}/{m}``."""
         d = self._task(ee_paths, "ee_paths", 3, "(M, N, P)")
         col = color if color is not None else COLORS["demo"]
@@ -372,17 +116,9 @@ class Recording:
         for m, path in enumerate(d):
             rec.log(f"{entity}/{m}", self._strips([path], col, 0.75 * self.line_radius, "demo"), static=True)
 
-    def log_distribution(
-        self,
-        mean: ArrayLike,
-        cov: ArrayLike,
-        entity: str = "world/distribution",
-        n_sigma: float = 1.0,
-        every: int = 1,
-        mean_color: Sequence[int] | None = None,
-        cov_color: Sequence[int] | None = None,
-        flat_half_size: float = 1e-3,
-    ) -> None:
+    def log_distribution(self, mean: ArrayLike, cov: ArrayLike, entity: str = "world/distribution",
+                         n_sigma: float = 1.0, every: int = 1, mean_color: Sequence[int] | None = None,
+                         cov_color: Sequence[int] | None = None, flat_half_size: float = 1e-3) -> None:
         """Static mean path (N, P) at ``{entity}/mean`` and covariances (N, P, P) at ``{entity}/covariance``.
 
         At every ``every``-th waypoint the ``n_sigma`` ellipsoid (3-D: ``rr.Ellipsoids3D``, half
@@ -417,13 +153,8 @@ class Recording:
             static=True,
         )
 
-    def log_spheres(
-        self,
-        centers: ArrayLike,
-        radii: ArrayLike,
-        entity: str = "world/obstacles",
-        color: Sequence[int] | None = None,
-    ) -> None:
+    def log_spheres(self, centers: ArrayLike, radii: ArrayLike, entity: str = "world/obstacles",
+                    color: Sequence[int] | None = None) -> None:
         """Static spheres: centers (K, P), radii (K,) or a scalar (points with radii, see ``_spheres``)."""
         c = self._task(centers, "centers")
         c = c.reshape(-1, c.shape[-1])
@@ -431,13 +162,8 @@ class Recording:
         self._extend(c, r)
         self._rec().log(entity, self._spheres(c, r, color if color is not None else COLORS["obstacle"]), static=True)
 
-    def log_points(
-        self,
-        points: ArrayLike,
-        entity: str = "world/points",
-        color: Sequence[int] | None = None,
-        radii: float | ArrayLike | None = None,
-    ) -> None:
+    def log_points(self, points: ArrayLike, entity: str = "world/points", color: Sequence[int] | None = None,
+                   radii: float | ArrayLike | None = None) -> None:
         """Static point cloud (K, P) as ``Points3D`` / ``Points2D`` (radii: scalar or (K,); default 2x line radius)."""
         p = self._task(points, "points")
         p = p.reshape(-1, p.shape[-1])
@@ -482,14 +208,8 @@ class Recording:
         return out
 
     # ------------------------------------------------------------------ temporal data
-    def log_iterations(
-        self,
-        name: str,
-        ee_history: ArrayLike,
-        entity_root: str = "world/plans",
-        color: Sequence[int] | None = None,
-        start: int = 0,
-    ) -> str:
+    def log_iterations(self, name: str, ee_history: ArrayLike, entity_root: str = "world/plans",
+                       color: Sequence[int] | None = None, start: int = 0) -> str:
         """EE path per iteration (T, N, P) at ``{entity_root}/{name}/ee`` on timeline ``iteration``.
 
         Iteration ``t`` of the history is logged at sequence ``start + t``.
@@ -512,18 +232,8 @@ class Recording:
         self._plans_per_iteration = True
         return entity
 
-    def _note_iteration(self, last: int) -> None:
-        self._last_iteration = last if self._last_iteration is None else max(self._last_iteration, last)
-
-    def log_costs(
-        self,
-        name: str,
-        costs: Mapping[str, ArrayLike],
-        entity_root: str = "costs",
-        start: int = 0,
-        weights: Mapping[str, float] | None = None,
-        plot: str | None = None,
-    ) -> list[str]:
+    def log_costs(self, name: str, costs: Mapping[str, ArrayLike], entity_root: str = "costs", start: int = 0,
+                  weights: Mapping[str, float] | None = None, plot: str | None = None) -> list[str]:
         """Cost curves ``{term: (T,)}`` as ``rr.Scalars`` at ``{entity_root}/{name}/{term}``, timeline ``iteration``.
 
         ``weights`` ``{term: λ}``: a weighted term is logged as λ·C (named ``"{name}: λ × {term}"``),
@@ -553,16 +263,9 @@ class Recording:
             out.append(entity)
         return out
 
-    def log_arm(
-        self,
-        name: str,
-        link_points: ArrayLike,
-        entity_root: str = "world/arm",
-        color: Sequence[int] | None = None,
-        ee_trace: bool = True,
-        iteration: int | None = None,
-        joints: bool = True,
-    ) -> str:
+    def log_arm(self, name: str, link_points: ArrayLike, entity_root: str = "world/arm",
+                color: Sequence[int] | None = None, ee_trace: bool = True, iteration: int | None = None,
+                joints: bool = True) -> str:
         """Arm poses (N, L, P) on timeline ``waypoint``: one entry per waypoint.
 
         At ``{entity_root}/{name}`` a line strip through the L link origins (base ... EE),
@@ -588,15 +291,8 @@ class Recording:
                                  "arm", strips.columns(strips=[a[: n + 1, -1] for n in range(N)]).partition([1] * N), N, it)
         return entity
 
-    def log_body(
-        self,
-        name: str,
-        centers: ArrayLike,
-        radii: ArrayLike,
-        entity_root: str = "world/arm",
-        color: Sequence[int] | None = None,
-        iteration: int | None = None,
-    ) -> str:
+    def log_body(self, name: str, centers: ArrayLike, radii: ArrayLike, entity_root: str = "world/arm",
+                 color: Sequence[int] | None = None, iteration: int | None = None) -> str:
         """The robot's body spheres along a motion: centers (N, U, P), radii (U,), one entry per
         waypoint on timeline ``waypoint`` at ``{entity_root}/{name}/links`` (in a light tint of the
         plan's color; 2-D: discs; ``iteration`` as in :meth:`log_arm`)."""
@@ -615,20 +311,6 @@ class Recording:
                              points.columns(positions=c.reshape(-1, P)).partition([U] * N), N, it)
         return entity
 
-    def _send_waypoints(self, entity: str, archetype, style: dict, layer: str | None, columns, N: int,
-                        iteration: int | None) -> None:
-        """One row per waypoint of ``columns`` (partitioned into N rows) on timeline ``waypoint``
-        (and at ``iteration`` on ``iteration``), with the ``style`` components logged once, statically."""
-        if self.dims == 2 and layer is not None:
-            style = {**style, "draw_order": _ORDER_2D[layer]}
-        rec = self._rec()
-        rec.log(entity, archetype.from_fields(**style), static=True)
-        indexes = [rr.TimeColumn("waypoint", sequence=np.arange(N))]
-        if iteration is not None:
-            indexes.append(rr.TimeColumn("iteration", sequence=np.full(N, iteration)))
-        rec.send_columns(entity, indexes=indexes, columns=columns)
-        self._waypoints = True
-
     def log_plan(self, name: str, robot, result, b: int = 0, final_entity: str | None = None, body: bool = True) -> None:
         """Problem ``b`` of a :class:`tgo.PlanResult` of ``robot``: the EE path per iteration (if
         ``result.history``), the cost curves (``total`` and the terms, zero-weight ones left out),
@@ -638,55 +320,13 @@ class Recording:
         q = result.trajectory[b]  # (N, D)
         if result.history is not None:
             self.log_iterations(name, _np(robot.kinematics(result.history[b], validate=False).positions[..., 0, :]))
-        self.log_costs(name, {"total": result.cost[b], **{k: v[b] for k, v in result.costs.items()}},
+        self.log_costs(name, {"total": result.cost[b], **{k: v[b] for k, v in result.term_costs.items()}},
                        weights=result.term_weights(b))
         points = _np(robot.kinematics(q, validate=False).positions)  # (N, 1 + U, P): EE, then the body spheres
         self.log_path(name, points[:, 0], entity=final_entity or f"world/plans/{name}/final")
         self.log_arm(name, robot.skeleton(q), ee_trace=False, joints=not body)  # the final EE path is static
         if body:
             self.log_body(name, points[:, 1:], robot.body_radii)
-
-    # ------------------------------------------------------------------ blueprint
-    def _scene_view(self) -> rrb.View:
-        notes = []
-        if self._plans_per_iteration:
-            notes.append("timeline iteration: the plans per iteration")
-        if self._waypoints:
-            notes.append("timeline waypoint: the arm along the final plan")
-        name = "scene" + (" · " + " · ".join(notes) if notes else "")
-        lo = self._lo if self._lo is not None else np.zeros(self.dims or 3)
-        hi = self._hi if self._hi is not None else np.ones(self.dims or 3)
-        size = float(np.linalg.norm(hi - lo)) or 1.0
-        if self.dims == 2:
-            pad = 0.05 * size
-            bounds = rrb.VisualBounds2D(x_range=[lo[0] - pad, hi[0] + pad], y_range=[-hi[1] - pad, -lo[1] + pad])
-            return rrb.Spatial2DView(origin="/", contents=["world/**"], name=name, visual_bounds=bounds)
-        center = 0.5 * (lo + hi)
-        eye = center + _EYE_DISTANCE * size * _EYE_DIRECTION / np.linalg.norm(_EYE_DIRECTION)
-        return rrb.Spatial3DView(origin="world", contents=["$origin/**"], name=name,
-                                 eye_controls=rrb.EyeControls3D(position=eye, look_target=center, eye_up=[0, 0, 1]))
-
-    def blueprint(self) -> rrb.Blueprint:
-        """The layout the recording opens with: the scene view (2-D for P = 2, 3-D with an eye
-        at the front right, above) at three quarters of the width, the cost plots stacked on the
-        right (one per entry of ``plot`` in :meth:`log_costs`), the time panel on ``iteration``
-        (else ``waypoint``), the blueprint and selection panels collapsed."""
-        scene = self._scene_view()
-        plots = [rrb.TimeSeriesView(origin="/", contents=ents, name=title) for title, ents in self._plots.items()]
-        layout = rrb.Horizontal(scene, rrb.Vertical(*plots), column_shares=[_SCENE_SHARE, 1.0]) if plots else scene
-        timeline = "iteration" if self._last_iteration is not None else "waypoint" if self._waypoints else None
-        return rrb.Blueprint(
-            layout,
-            rrb.BlueprintPanel(state="collapsed"),
-            rrb.SelectionPanel(state="collapsed"),
-            rrb.TimePanel(state="collapsed", timeline=timeline),
-            auto_views=False,
-        )
-
-    def send_blueprint(self, blueprint: rrb.BlueprintLike | None = None) -> None:
-        """Send ``blueprint`` (default :meth:`blueprint`) as the recording's active and default one."""
-        self._rec().send_blueprint(blueprint if blueprint is not None else self.blueprint())
-        self._blueprint_sent = True
 
 
 def read_recording(path: str | Path) -> dict[str, Any]:
@@ -711,68 +351,3 @@ def read_recording(path: str | Path) -> dict[str, Any]:
             entities.add(ent)
         timelines.update(chunk.timeline_names)
     return {"entities": sorted(entities), "timelines": sorted(timelines), "num_chunks": num_chunks}
-
-
-_CONTAINER_KINDS = {1: "tabs", 2: "horizontal", 3: "vertical", 4: "grid"}
-
-
-def read_blueprint(path: str | Path) -> dict[str, Any]:
-    """The blueprint stored in an ``.rrd`` file (its blueprint store, read with ``RrdReader``).
-
-    Returns ``{"application_id", "timeline": the time panel's timeline (or None), "views":
-    [{"kind": "2D" | "3D" | "TimeSeries" | ..., "name", "origin", "contents": [queries],
-    "area": the view's fraction of the viewport from the containers' shares}], in layout
-    order}``. Raises ``ValueError`` if the file holds no blueprint.
-    """
-    import uuid
-
-    from rerun.chunk import RrdReader
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(path)
-    reader = RrdReader(path)
-    stores = reader.blueprints()
-    if not stores:
-        raise ValueError(f"{path}: no blueprint in this recording")
-    fields: dict[str, dict[str, Any]] = {}  # entity -> component -> last value
-    for chunk in reader.stream(store=stores[-1]):
-        batch = chunk.to_record_batch()
-        ent = fields.setdefault(chunk.entity_path.lstrip("/"), {})
-        for name, column in zip(batch.schema.names, batch.columns):
-            if ":" in name and len(column):
-                ent[name.split(":", 1)[1]] = column[len(column) - 1].as_py()
-
-    def first(values):
-        return values[0] if isinstance(values, list) and values else values
-
-    views = []
-
-    def walk(ref: str, area: float) -> None:
-        node = fields.get(ref, {})
-        if ref.startswith("view/"):
-            views.append({
-                "kind": first(node.get("class_identifier")),
-                "name": first(node.get("display_name")),
-                "origin": first(node.get("space_origin")),
-                "contents": list(fields.get(f"{ref}/ViewContents", {}).get("query") or []),
-                "area": area,
-            })
-            return
-        children = list(node.get("contents") or [])
-        kind = _CONTAINER_KINDS.get(first(node.get("container_kind")), "grid")
-        shares = node.get("col_shares") if kind == "horizontal" else node.get("row_shares") if kind == "vertical" else None
-        if not shares or len(shares) != len(children):
-            shares = [1.0] * len(children)
-        total = float(sum(shares)) or 1.0
-        for child, share in zip(children, shares):
-            walk(child, area * (1.0 if kind == "tabs" else share / total))
-
-    root = first(fields.get("viewport", {}).get("root_container"))
-    if root is not None:
-        walk(f"container/{uuid.UUID(bytes=bytes(root))}", 1.0)
-    return {
-        "application_id": stores[-1].application_id,
-        "timeline": first(fields.get("time_panel", {}).get("timeline")),
-        "views": views,
-    }

@@ -5,6 +5,7 @@ Example::
     import torch
     from tgo.trajectory import straight_line, upsample
     traj = straight_line(torch.zeros(2, 3), torch.ones(2, 3), 50)     # (2, 50, 3)
+    one = straight_line(torch.zeros(3), torch.ones(3), 50)            # (1, 50, 3)
     fine = upsample(traj, 4)                                           # (2, 197, 3)
 """
 
@@ -22,8 +23,17 @@ def time_step(num_waypoints: int) -> float:
 
 
 def straight_line(start: Tensor, goal: Tensor, num_waypoints: int) -> Tensor:
-    """Linear interpolation (B, N, D) from start (B, D) to goal (B, D), endpoints included."""
-    s = torch.linspace(0.0, 1.0, num_waypoints, dtype=start.dtype, device=start.device)
+    """Joint-space straight lines (B, N, D) from ``start`` to ``goal`` (both (B, D), or (D,) for
+    one line, (1, N, D)), endpoints included."""
+    start = torch.as_tensor(start)
+    goal = torch.as_tensor(goal).to(start)
+    start, goal = (x[None] if x.ndim == 1 else x for x in (start, goal))
+    if start.ndim != 2 or start.shape != goal.shape:
+        raise ValueError(f"straight_line: expected start and goal of one shape (D,) or (B, D), got "
+                         f"{tuple(start.shape)}, {tuple(goal.shape)}")
+    if int(num_waypoints) < 2:
+        raise ValueError(f"straight_line: expected num_waypoints >= 2, got {num_waypoints}")
+    s = torch.linspace(0.0, 1.0, int(num_waypoints), dtype=start.dtype, device=start.device)
     return start[:, None, :] + s[None, :, None] * (goal - start)[:, None, :]
 
 

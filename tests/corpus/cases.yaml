@@ -122,7 +122,7 @@ cases:
   start_in_collision: ['plan --quiet --out {out} --robot planar3 --demos {data}/planar_demos.npz --obstacles {corpus}/obstacles_blocking_start.yaml', "start configuration (of the conditional mean) is in collision: body sphere 5 on link 'link1'"]
   # ---------------------------------------------------------------- planner settings and flags
   config_unknown_key: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/demos_ok.npz --config {corpus}/config_unknown_key.yaml', "unknown setting 'learning_rate'"]
-  config_wrong_type: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/demos_ok.npz --config {corpus}/config_wrong_type.yaml', "iterations: expected an integer, got 'many'"]
+  config_wrong_type: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/demos_ok.npz --config {corpus}/config_wrong_type.yaml', "expected iterations to be an integer >= 0, got 'many'"]
   config_bad_value: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/demos_ok.npz --config {corpus}/config_bad_value.yaml', "expected step_size > 0, got -1.0"]
   config_list: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/demos_ok.npz --config {corpus}/config_list.yaml', "expected a mapping of PlannerConfig fields, got list"]
   config_bad_method: ['plan --quiet --out {out} --robot planar3 --demos {corpus}/demos_ok.npz --config {corpus}/config_bad_method.yaml', "Method: unknown value 'rrt'"]

@@ -37,7 +37,6 @@ def main() -> None:
 
 def plain_and_bags(demos: list[np.ndarray]) -> None:
     """Plain-array .npz files and ROS bags (written with rosbags' own writers)."""
-    import shutil
     import tempfile
 
     from tgo.bags import write_joint_states

@@ -1,7 +1,14 @@
 """Typed schemas of the Hydra experiment configs (``conf/``).
 
 They are registered in Hydra's ConfigStore by :func:`register`, so a bad value or an unknown
-key fails with Hydra's own message. Lengths are in metres.
+key fails with Hydra's own message. The planner blocks ``optimizer`` and ``tgo`` are built from
+:class:`tgo.PlannerConfig`'s own fields (:func:`planner_schema`): the same names, defaults and
+checks. Lengths are in metres.
+
+Example::
+
+    cfg = compose(PlanarConfig, "planar", overrides={"optimizer.iterations": 50})
+    planner_config(cfg, "tgo").iterations        # 50
 """
 
 from __future__ import annotations
@@ -11,14 +18,18 @@ import enum
 from pathlib import Path
 from typing import Optional
 
-from ..planner import PlannerConfig, Weights
+from ..fields import check_fields, field_type
+from ..planner_config import CostScale, GradientSource, Method, PlannerConfig, Spread, Step, Weights
 
 __all__ = [
     "PlannerName",
     "SceneKind",
-    "SigmaName",
+    "SpreadName",
     "GradientName",
     "StepName",
+    "CostScaleName",
+    "name_enum",
+    "planner_schema",
     "PlannerGroup",
     "SceneConfig",
     "RobotConfig",
@@ -26,6 +37,7 @@ __all__ = [
     "OptimizerConfig",
     "TgoParams",
     "ChompParams",
+    "ExperimentConfig",
     "PlanarConfig",
     "HumanConfig",
     "register",
@@ -35,36 +47,44 @@ __all__ = [
 ]
 
 
-class PlannerName(enum.Enum):
-    tgo = "tgo"
-    chomp = "chomp"
+def name_enum(name: str, values, module: str) -> type[enum.Enum]:
+    """An Enum whose members are named by their values (Hydra reads a YAML string as a member's
+    name): ``values`` are strings or the members of a :mod:`tgo.planner_config` mode Enum.
+    ``module`` is the defining module's ``__name__`` (enums are pickled by reference)."""
+    names = [v.value if isinstance(v, enum.Enum) else str(v) for v in values]
+    return enum.Enum(name, [(v, v) for v in names], module=module, qualname=name)
 
 
-class SceneKind(enum.Enum):
-    early = "early"
-    late = "late"
-    random = "random"
+PlannerName = name_enum("PlannerName", Method, __name__)
+SceneKind = name_enum("SceneKind", ("early", "late", "random"), __name__)
+SpreadName = name_enum("SpreadName", Spread, __name__)
+GradientName = name_enum("GradientName", GradientSource, __name__)
+StepName = name_enum("StepName", Step, __name__)
+CostScaleName = name_enum("CostScaleName", CostScale, __name__)
+_HYDRA_ENUMS = {Method: PlannerName, Spread: SpreadName, GradientSource: GradientName, Step: StepName,
+                CostScale: CostScaleName}
 
 
-class SigmaName(enum.Enum):
-    std = "std"
-    variance = "variance"
+def planner_schema(name: str, names, doc: str) -> type:
+    """A Hydra schema (a dataclass) of the :class:`tgo.PlannerConfig` fields ``names``, in
+    PlannerConfig's order: the same defaults, its string modes as :func:`name_enum` Enums, and
+    the same checks of every value when an instance is built (as PlannerConfig runs them)."""
+    spec = []
+    for f in dataclasses.fields(PlannerConfig):
+        if f.name not in names:
+            continue
+        kind = field_type(f)
+        if kind in _HYDRA_ENUMS:  # Hydra checks the member; the planner resolves its value
+            hydra = _HYDRA_ENUMS[kind]
+            spec.append((f.name, hydra, dataclasses.field(default=hydra(kind.resolve(f.default).value))))
+        else:
+            spec.append((f.name, kind, dataclasses.field(default=f.default, metadata=f.metadata)))
 
+    def __post_init__(self):
+        check_fields(self, name)
 
-class GradientName(enum.Enum):
-    exact = "exact"
-    functional = "functional"
-    autograd = "autograd"
-
-
-class StepName(enum.Enum):
-    lm = "lm"
-    covariant = "covariant"
-
-
-class CostScaleName(enum.Enum):
-    raw = "raw"
-    normalized = "normalized"
+    namespace = {"__doc__": doc, "__module__": __name__, "__qualname__": name, "__post_init__": __post_init__}
+    return dataclasses.make_dataclass(name, spec, namespace=namespace)
 
 
 @dataclasses.dataclass
@@ -104,45 +124,14 @@ class WeightsConfig:
     man: float = 0.0
 
 
-@dataclasses.dataclass
-class OptimizerConfig:
-    """The cost scale, step and stopping settings of :class:`tgo.PlannerConfig` (same names, same
-    meaning)."""
-
-    cost_scale: CostScaleName = CostScaleName.raw
-    step: StepName = StepName.lm
-    iterations: int = 200
-    damping: float = 1.0
-    min_damping: float = 1e-6
-    max_damping: float = 1e10
-    accept_ratio: float = 1e-4
-    step_size: float = 1.0
-    max_step_size: float = 1.0
-    step_growth: float = 2.0
-    backtrack: float = 0.5
-    max_backtracks: int = 12
-    armijo: float = 1e-4
-    tolerance: float = 1e-6
-    gradient_tolerance: float = 1e-4
-    subsamples: int = 4
-    check_resolution: int = 10
-    gradient: GradientName = GradientName.exact
-    limit_iterations: int = 10
-    trials_per_round: int = 1
-    compile: bool = False
-
-
-@dataclasses.dataclass
-class TgoParams:
-    """Eq. 16 margins (ε = margin_scale, floored at min_margin) and eq. 29 metric."""
-
-    margin_scale: float = 1.0
-    sigma: SigmaName = SigmaName.std
-    min_margin: float = 0.03
-    k_w1: float = 1.0
-    k_w2: float = 3.0
-    metric_normalize: bool = True
-    metric_floor: float = 0.01
+TGO_FIELDS = ("margin_scale", "spread", "min_margin", "k_w1", "k_w2", "metric_normalize", "metric_floor")
+TgoParams = planner_schema("TgoParams", TGO_FIELDS,
+                           "Eq. 16 margins (ε = margin_scale, floored at min_margin) and eq. 29 metric.")
+OptimizerConfig = planner_schema(
+    "OptimizerConfig",
+    [f.name for f in dataclasses.fields(PlannerConfig) if f.name not in ("method", "weights", "chomp_margin", *TGO_FIELDS)],
+    "The cost scale, step and stopping settings of :class:`tgo.PlannerConfig` (same names, same meaning).",
+)
 
 
 @dataclasses.dataclass
@@ -151,25 +140,32 @@ class ChompParams:
 
 
 @dataclasses.dataclass
-class PlanarConfig:
-    planner: PlannerGroup = dataclasses.field(default_factory=PlannerGroup)
-    scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
-    robot: RobotConfig = dataclasses.field(default_factory=RobotConfig)
-    weights: WeightsConfig = dataclasses.field(default_factory=WeightsConfig)
-    optimizer: OptimizerConfig = dataclasses.field(default_factory=OptimizerConfig)
-    tgo: TgoParams = dataclasses.field(default_factory=TgoParams)
-    chomp: ChompParams = dataclasses.field(default_factory=ChompParams)
+class ExperimentConfig:
+    """What every experiment's config holds: seed, device, dtype and torch threads, the planner
+    blocks that :func:`planner_config` reads, and the outputs to make."""
+
     seed: int = 1
     device: str = "cpu"
     dtype: str = "float64"
     threads: int = 1  # torch intra-op threads; 0 keeps torch's default (parallel sweeps want 1)
+    planner: PlannerGroup = dataclasses.field(default_factory=PlannerGroup)
+    weights: WeightsConfig = dataclasses.field(default_factory=WeightsConfig)
+    optimizer: OptimizerConfig = dataclasses.field(default_factory=OptimizerConfig)
+    tgo: TgoParams = dataclasses.field(default_factory=TgoParams)
+    chomp: ChompParams = dataclasses.field(default_factory=ChompParams)
+    compare: bool = True  # also run the other planner on the same scene(s), for figures and ratios
+    rerun: bool = True
+    figures: bool = True
+
+
+@dataclasses.dataclass
+class PlanarConfig(ExperimentConfig):
+    scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
+    robot: RobotConfig = dataclasses.field(default_factory=RobotConfig)
     demos: Optional[str] = None  # .npz of demonstrations; None = the shipped planar set
     waypoints: int = 60
     align_smooth: float = 3.0  # Gaussian filter sigma (samples) after DTW alignment; 0 = none
     cov_floor: float = 0.01  # m, floor of the demos' per-waypoint standard deviation
-    compare: bool = True  # also run the other planner on the same scene(s), for figures and ratios
-    rerun: bool = True
-    figures: bool = True
 
 
 @dataclasses.dataclass

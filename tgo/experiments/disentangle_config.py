@@ -16,7 +16,7 @@ import dataclasses
 import enum
 from typing import Any, Optional
 
-from .config import ChompParams, OptimizerConfig, PlannerGroup, TgoParams, WeightsConfig
+from .config import ExperimentConfig, OptimizerConfig, PlannerGroup, WeightsConfig
 
 __all__ = ["PandaSceneKind", "PandaSceneConfig", "SuccessConfig", "VoxelConfig", "DisentangleConfig", "register"]
 
@@ -70,21 +70,14 @@ class SuccessConfig:
 
 
 @dataclasses.dataclass
-class DisentangleConfig:
-    planner: PlannerGroup = dataclasses.field(default_factory=PlannerGroup)
-    panda_scene: PandaSceneConfig = dataclasses.field(default_factory=PandaSceneConfig)
+class DisentangleConfig(ExperimentConfig):
     weights: WeightsConfig = dataclasses.field(default_factory=lambda: WeightsConfig(1.0, 1000.0, 1.0, 0.0))
     optimizer: OptimizerConfig = dataclasses.field(
         default_factory=lambda: OptimizerConfig(step_size=1e-3, max_backtracks=20)
     )
-    tgo: TgoParams = dataclasses.field(default_factory=TgoParams)
-    chomp: ChompParams = dataclasses.field(default_factory=ChompParams)
+    panda_scene: PandaSceneConfig = dataclasses.field(default_factory=PandaSceneConfig)
     voxel: VoxelConfig = dataclasses.field(default_factory=VoxelConfig)
     success: SuccessConfig = dataclasses.field(default_factory=SuccessConfig)
-    seed: int = 1
-    device: str = "cpu"
-    dtype: str = "float64"
-    threads: int = 1
     demos: Optional[str] = None  # .npz of demonstrations; None = tgo/data/panda_demos.npz
     waypoints: int = 64
     align_features: str = "relative"  # DTW features: relative (TCP path relative to the can) | joints
@@ -92,9 +85,6 @@ class DisentangleConfig:
     bandwidth: float = 0.1  # h of eq. 3 (m²)
     cov_floor: float = 0.01
     finger_opening: float = 0.01  # m per finger (the gripper holds the rope)
-    compare: bool = True
-    rerun: bool = True
-    figures: bool = True
 
 
 def register() -> None:

@@ -30,7 +30,6 @@ Example::
 from __future__ import annotations
 
 import importlib.util
-import json
 import time
 from pathlib import Path
 
@@ -43,7 +42,9 @@ from ..ik import inverse_kinematics
 from ..planner import Planner
 from ..robot import Robot
 from .config import planner_config
-from .planar import fit_guide, make_scenes, plan_metrics, prepare_run, progress_line
+from .metrics import plan_metrics, progress_line
+from .planar import fit_guide, make_scenes
+from .runner import finish, plan_each, prepare_run
 
 __all__ = ["LASA_LICENSE", "lasa_shape", "lasa_shapes", "to_workspace", "joint_demonstrations", "run"]
 
@@ -116,19 +117,20 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
                 print(f"[human] {shape:16s} skipped: {exc}")
             continue
         init = guide.mean_q.expand(scene.batch_size, -1, -1).contiguous()
+
+        def report(m: str, met: dict, wall: float) -> None:
+            print(f"[human] {shape:16s} {m:5s}: collision-free {met['collision_free'][0]}, deviation "
+                  f"{met['deviation'][0]:.4f} m², {progress_line(met)}, {wall:.2f} s")
+
+        results, measured = plan_each(METHODS, lambda m: Planner(robot, planner_config(cfg, m)).plan(init, scene, guide),
+                                      lambda res, wall: plan_metrics(robot, res, guide, wall), report if progress else None)
         case = {"shape": shape, "obstacle": scene_info[0]}
         paths = {}
-        for m in METHODS:
-            t0 = time.perf_counter()
-            res = Planner(robot, planner_config(cfg, m)).plan(init, scene, guide)
-            met = plan_metrics(robot, res, guide, time.perf_counter() - t0)
+        for m, met in measured.items():
             case[m] = {k: met[k][0] for k in ("collision_free", "joint_limits_ok", "min_clearance_m", "deviation",
                                                "smoothness", "iterations", "evaluations", "status")}
             case[m]["wall_time_s"] = met["wall_time_s"]
-            paths[m] = robot.kinematics(res.trajectory[0], validate=False).positions[:, 0].cpu().numpy()
-            if progress:
-                print(f"[human] {shape:16s} {m:5s}: collision-free {met['collision_free'][0]}, deviation "
-                      f"{met['deviation'][0]:.4f} m², {progress_line(met)}, {met['wall_time_s']:.2f} s")
+            paths[m] = robot.kinematics(results[m].trajectory[0], validate=False).positions[:, 0].cpu().numpy()
         case["tgo_closer"] = case["tgo"]["deviation"] < case["chomp"]["deviation"]
         cases.append(case)
         sph = scene.primitives["sphere"]
@@ -149,6 +151,4 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
     if cfg.figures:
         if panels:
             figures.plot_planar_panels(out / "human.png", panels, columns=min(5, len(panels)))
-    metrics["total_wall_time_s"] = time.perf_counter() - t_start
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    return metrics
+    return finish(out, metrics, t_start)

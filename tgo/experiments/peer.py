@@ -3,7 +3,7 @@
 :func:`plan_planar_pyroki` poses the planar 3-link problem of :mod:`tgo.experiments.planar`
 (scene ``early`` or ``late``) to PyRoki and solves it with jaxls' Levenberg–Marquardt solver,
 then judges the result with tgo's own dense collision check
-(:func:`tgo.planner.collision_check`, 10 samples per segment) and smoothness metric
+(:func:`tgo.collision_check`, 10 samples per segment) and smoothness metric
 (:func:`tgo.metrics.smoothness`, Σ‖q̈‖²). Both planners see the same problem:
 
 * the same arm: PyRoki's kinematics come from tgo's ``planar3.urdf``;
@@ -143,7 +143,7 @@ def pyroki_model(robot) -> PyrokiPlanar:
     import pyroki as pk
     import yourdfpy
 
-    urdf = yourdfpy.URDF.load(io.StringIO(robot._urdf))
+    urdf = yourdfpy.URDF.load(io.StringIO(robot.urdf))
     pk_robot = pk.Robot.from_urdf(urdf)
     link_names = list(pk_robot.links.names)
     body = robot.body
@@ -293,7 +293,7 @@ def plan_planar_pyroki(scene: str = "early", max_iterations: int = 100, repeats:
     import pyroki  # noqa: F401  (imported before the set-up is timed)
 
     from ..metrics import smoothness
-    from ..planner import collision_check
+    from ..collision_check import collision_check
     from ..robot import Robot
     from .config import PlanarConfig, compose
     from .planar import build_problems

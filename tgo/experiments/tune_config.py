@@ -12,21 +12,14 @@ import dataclasses
 import enum
 from typing import Optional
 
-from .config import GradientName, StepName
+from ..planner_config import TERM_NAMES
+from .config import GradientName, StepName, name_enum
 
 __all__ = ["SpaceName", "WeightName", "BoundsConfig", "TunePlannerConfig", "TuneConfig", "register", "tuning_config"]
 
 
-class SpaceName(enum.Enum):
-    ee = "ee"
-    joint = "joint"
-
-
-class WeightName(enum.Enum):
-    smooth = "smooth"
-    obs = "obs"
-    demo = "demo"
-    man = "man"
+SpaceName = name_enum("SpaceName", ("ee", "joint"), __name__)
+WeightName = name_enum("WeightName", TERM_NAMES, __name__)
 
 
 @dataclasses.dataclass

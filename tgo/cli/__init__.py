@@ -1,0 +1,58 @@
+"""The ``tgo`` command-line tool: plan with your own robot, demonstrations and obstacles.
+
+::
+
+    tgo plan --robot panda --demos tgo/data/panda_demos.npz --context 0.5 0.02 0.015 \\
+             --point-cloud scene.ply --obstacles table.yaml --out runs/plan1
+    tgo info runs/plan1/plan.rrd
+
+``tgo plan`` reads and checks every input first (:mod:`tgo.inputs`), then aligns the
+demonstrations (DTW), resamples them to ``--waypoints``, fits the distribution and conditions it
+on ``--context``, plans from the conditional mean (or from ``--start``/``--goal``) and writes
+``trajectory.npz``, ``trajectory.csv`` (time-stamped), ``metrics.json`` and ``plan.rrd`` into
+``--out``. Outputs appear only when a plan was made: they are written to a staging folder first
+and moved into ``--out`` at the end.
+
+Exit codes: 0 the plan is collision-free and within the joint limits; 1 a plan was made but it
+is not collision-free (or not within the limits), and the output says so; 2 bad input (one
+message, no traceback, no output files); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Sequence
+
+from .arguments import build_parser
+from .codes import EXIT_COLLISION, EXIT_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_OK
+from .outputs import OUTPUT_FILES
+from .settings import NORMALIZED_WEIGHTS, planner_config
+
+__all__ = ["main", "build_parser", "planner_config", "NORMALIZED_WEIGHTS", "OUTPUT_FILES", "EXIT_OK", "EXIT_COLLISION",
+           "EXIT_INPUT"]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``tgo`` console script; returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version and argparse errors
+        return int(exc.code or 0)
+    from ..inputs import InputError
+
+    try:
+        return args.func(args)
+    except InputError as exc:
+        message = " ".join(str(exc).split())  # one line, whatever the parsers put in it
+        print(f"tgo {args.command}: error: {message}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print(f"tgo {args.command}: interrupted; no output written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # a bug, not bad input: say so, without a traceback unless asked
+        if getattr(args, "debug", False):
+            raise
+        print(f"tgo {args.command}: internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback "
+              "and please report it)", file=sys.stderr)
+        return EXIT_INTERNAL

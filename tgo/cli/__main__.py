@@ -1,0 +1,7 @@
+"""``python -m tgo.cli``: the ``tgo`` command."""
+
+import sys
+
+from . import main
+
+sys.exit(main())

@@ -1,0 +1,42 @@
+"""``tgo spheres``: fit body spheres to a URDF's collision geometry and write them as YAML and .rrd.
+
+Example::
+
+    tgo spheres robot.urdf --out robot_spheres.yaml --sphere-budget 48
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .arguments import sphere_options
+from .codes import EXIT_OK
+from .info import print_summary
+
+
+def cmd_spheres(args) -> int:
+    import torch
+
+    from .. import inputs
+    from ..link_geometry import link_geometry
+    from ..spheres import record_fit
+
+    robot = inputs.load_robot(args.urdf, None, "auto", dict(args.fixed_joint) or None, None, args.package_path,
+                              None, sphere_options(args))
+    if robot.sphere_fit is None:
+        raise inputs.InputError(f"body spheres: {args.urdf}: the URDF has no <collision> shapes to fit spheres to")
+    out = Path(args.out)
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        raise inputs.InputError(f"body spheres: --out {out}: expected a .yaml file")
+    robot.sphere_fit.write_yaml(out)
+    lo, hi = robot.limits(torch.zeros(1, dtype=torch.float64))
+    q = torch.zeros(robot.dof, dtype=torch.float64).clamp(lo, hi)
+    frames = {k: v.numpy() for k, v in robot.link_frames(q).items()}
+    record_fit(robot.sphere_fit, link_geometry(robot.urdf, base_dir=Path(args.urdf).parent, package_dirs=args.package_path), frames, out.with_suffix(".rrd"))
+    summary = {"file": str(out), "recording": str(out.with_suffix(".rrd")), **robot.sphere_fit.summary()}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print_summary(summary)
+    return EXIT_OK
