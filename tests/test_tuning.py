@@ -127,12 +127,12 @@ def test_fixed_weight_stays_fixed_and_others_within_bounds(objective, fixed, mon
     seen = []
     evaluate = objective.evaluate
 
-    def spy(thetas, batched=True):
+    def spy(thetas, batched=True, settings=None):
         seen.append(np.array(thetas))
-        return evaluate(thetas, batched)
+        return evaluate(thetas, batched, settings)
 
     monkeypatch.setattr(objective, "evaluate", spy)
-    cfg = TuningConfig(fixed=fixed, fixed_value=2.5, popsize=6, generations=3, sigma0=1.0, seed=5)
+    cfg = TuningConfig(fixed=fixed, fixed_value=2.5, popsize=6, generations=3, sigma0=1.0, seed=5, widen=0)
     res = tune(objective, cfg, progress=False)
     thetas = np.concatenate(seen)
     col = tgo.planner_config.TERM_NAMES.index(fixed)

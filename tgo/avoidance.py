@@ -35,15 +35,7 @@ SPLITS = ("train", "heldout")
 
 def planner_config_to_dict(cfg: PlannerConfig) -> dict[str, Any]:
     """A JSON-able dict of a :class:`PlannerConfig` (enums as strings, weights as a dict)."""
-    out = {}
-    for f in dataclasses.fields(cfg):
-        v = getattr(cfg, f.name)
-        if isinstance(v, Weights):
-            v = dataclasses.asdict(v)
-        elif hasattr(v, "value"):
-            v = v.value
-        out[f.name] = v
-    return out
+    return cfg.to_mapping()
 
 
 @dataclasses.dataclass

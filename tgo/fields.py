@@ -30,14 +30,15 @@ import math
 import numbers
 from typing import Any, Callable
 
-__all__ = ["count", "number", "flag", "choice", "check_fields", "field_type"]
+__all__ = ["count", "number", "flag", "choice", "check_fields", "field_type", "field_range"]
 
 _CHECK = "tgo.check"  # metadata key: the check, (name, value) -> normalized value
 _TYPE = "tgo.type"  # metadata key: the value's type (int, float, bool or the Enum)
+_RANGE = "tgo.range"  # metadata key of a number: its bounds (gt, ge, lt, le), each None where absent
 
 
-def _field(default, check: Callable[[str, Any], Any], kind: type):
-    return dataclasses.field(default=default, metadata={_CHECK: check, _TYPE: kind})
+def _field(default, check: Callable[[str, Any], Any], kind: type, **extra):
+    return dataclasses.field(default=default, metadata={_CHECK: check, _TYPE: kind, **extra})
 
 
 def _shown(value) -> str:
@@ -81,7 +82,7 @@ def number(default: float, gt: float | None = None, ge: float | None = None, lt:
             raise ValueError(f"expected {expected}, got {_shown(value)}")
         return value
 
-    return _field(default, check, float)
+    return _field(default, check, float, **{_RANGE: (gt, ge, lt, le)})
 
 
 def flag(default: bool):
@@ -104,6 +105,12 @@ def choice(default: str, enum_type):
 def field_type(f: dataclasses.Field):
     """The value type a checked field declares (int, float, bool or its Enum; None for others)."""
     return f.metadata.get(_TYPE)
+
+
+def field_range(f: dataclasses.Field) -> tuple[float | None, float | None, float | None, float | None]:
+    """The bounds (gt, ge, lt, le) of a :func:`number` field (each None where it has none; all
+    None for other fields)."""
+    return f.metadata.get(_RANGE, (None, None, None, None))
 
 
 def check_fields(obj, what: str) -> None:

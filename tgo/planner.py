@@ -50,7 +50,12 @@ from .scene import Scene
 from .steps import State, Steps
 from .trajectory import straight_line
 
-__all__ = ["Planner"]
+__all__ = ["Planner", "PROBLEM_SETTINGS"]
+
+# continuous settings that enter a problem's set-up (its margins and its metric), not the loop:
+# ``Planner.plan(settings=...)`` takes per-problem values of these, so that problems with
+# different margins or metrics are planned in one batched call (the tuner's candidates)
+PROBLEM_SETTINGS = ("margin_scale", "min_margin", "chomp_margin", "k_w1", "k_w2", "metric_floor")
 
 
 class Planner(Steps):
@@ -107,12 +112,35 @@ class Planner(Steps):
                 "resample the demonstrations to the trajectory's length"
             )
 
-    def _margins(self, guide, like: Tensor) -> Tensor | float:
+    def _settings(self, settings, B: int, like: Tensor) -> dict:
+        """Every problem setting (:data:`PROBLEM_SETTINGS`): the config's float, or per problem
+        (B, 1) where ``settings`` gives one ((B,), (1,) or a number), checked as the config checks it."""
+        out = {name: getattr(self.config, name) for name in PROBLEM_SETTINGS}
+        if not settings:
+            return out
+        unknown = sorted(set(settings) - set(PROBLEM_SETTINGS))
+        if unknown:
+            raise ValueError(f"settings: unknown problem setting(s) {unknown}, expected some of {list(PROBLEM_SETTINGS)}")
+        for name, value in settings.items():
+            v = torch.as_tensor(value, dtype=like.dtype, device=like.device).reshape(-1)
+            if v.numel() not in (1, B):
+                raise ValueError(f"settings: expected {name} as a number or ({B},) per problem, got {tuple(v.shape)}")
+            for x in {float(x) for x in v.tolist()}:  # the config's own check of every distinct value
+                PlannerConfig(**{name: x})
+            out[name] = v.expand(B)[:, None]
+        return out
+
+    def _margins(self, guide, like: Tensor, s: dict) -> Tensor | float:
         cfg = self.config
         if cfg.method is Method.CHOMP or guide is None:
-            return cfg.chomp_margin if cfg.method is Method.CHOMP else cfg.min_margin
+            m = s["chomp_margin"] if cfg.method is Method.CHOMP else s["min_margin"]
+            return m[..., None] if isinstance(m, Tensor) else m  # (B, 1, 1) per problem
         sigma = self._sigma(guide.var_max_body.to(like))  # (B, N, U)
-        return (cfg.margin_scale * sigma).clamp_min(cfg.min_margin)
+        scale, floor = s["margin_scale"], s["min_margin"]
+        scale = scale[..., None] if isinstance(scale, Tensor) else scale
+        if isinstance(floor, Tensor):
+            return torch.maximum(scale * sigma, floor[..., None])
+        return (scale * sigma).clamp_min(floor)
 
     def _sigma(self, var_max: Tensor) -> Tensor:
         return var_max if self.config.spread is Spread.VARIANCE else var_max.clamp_min(0).sqrt()
@@ -160,14 +188,17 @@ class Planner(Steps):
             w = w * keep
         return w
 
-    def build_terms(self, scene: Scene, guide, like: Tensor, weights: Tensor | None = None) -> list[CostTerm | None]:
+    def build_terms(self, scene: Scene, guide, like: Tensor, weights: Tensor | None = None,
+                    settings=None) -> list[CostTerm | None]:
         """The cost terms in :attr:`term_names` order: the four built-in ones, then the user's
-        (None where a term does not apply, or where ``weights`` (B, T) is zero for every problem)."""
+        (None where a term does not apply, or where ``weights`` (B, T) is zero for every problem).
+        ``settings``: per-problem values of :data:`PROBLEM_SETTINGS` (see :meth:`plan`)."""
         r, cfg = self.robot, self.config
+        s = self._settings(settings, like.shape[0], like)
         demo = None
         if guide is not None and cfg.method is Method.TGO:
             demo = DemonstrationCost(r, guide.mean_ee.to(like), guide.prec_ee.to(like))
-        obs = ObstacleCost(r, scene.to(device=like.device, dtype=like.dtype), self._margins(guide, like), cfg.subsamples,
+        obs = ObstacleCost(r, scene.to(device=like.device, dtype=like.dtype), self._margins(guide, like, s), cfg.subsamples,
                            gradient="functional" if cfg.gradient is GradientSource.FUNCTIONAL else "exact")
         man = ManipulabilityCost(r, gradient="functional" if cfg.gradient is GradientSource.FUNCTIONAL else "exact") if cfg.method is Method.TGO else None
         terms = [SmoothnessCost(), obs, demo, man, *self.extra_terms]
@@ -176,15 +207,17 @@ class Planner(Steps):
             terms = [t if u else None for t, u in zip(terms, used)]
         return terms
 
-    def metric(self, guide, B: int, N: int, like: Tensor) -> BandedCholesky:
+    def metric(self, guide, B: int, N: int, like: Tensor, settings=None) -> BandedCholesky:
         """Factor of M over the interior waypoints: KᵀWK/dt (tgo) or KᵀK/dt (CHOMP)."""
-        return BandedCholesky(self.metric_band(guide, B, N, like))
+        return BandedCholesky(self.metric_band(guide, B, N, like, settings))
 
-    def metric_band(self, guide, B: int, N: int, like: Tensor) -> Tensor:
+    def metric_band(self, guide, B: int, N: int, like: Tensor, settings=None) -> Tensor:
         """M over the interior waypoints in band form (B, 2, N-2) (see :func:`tgo.metric.metric_band`)."""
         cfg = self.config
         if cfg.method is Method.TGO and guide is not None:
-            w = metric_weights(self._sigma(guide.var_max_ee.to(like)), cfg.k_w1, cfg.k_w2, cfg.metric_normalize, cfg.metric_floor)
+            s = self._settings(settings, B, like)
+            w = metric_weights(self._sigma(guide.var_max_ee.to(like)), s["k_w1"], s["k_w2"], cfg.metric_normalize,
+                               s["metric_floor"])
             w = w.expand(B, N)
         else:
             w = like.new_ones(B, N)
@@ -248,7 +281,8 @@ class Planner(Steps):
 
 
     # ------------------------------------------------------------------ the optimizer
-    def plan(self, init: Tensor, scene: Scene, guide=None, weights=None, record: bool = False, callback=None) -> PlanResult:
+    def plan(self, init: Tensor, scene: Scene, guide=None, weights=None, record: bool = False, callback=None,
+             settings=None) -> PlanResult:
         """Optimize a batch of trajectories.
 
         init (B, N, D): initial trajectories; rows 0 and N-1 are the fixed start and goal.
@@ -256,7 +290,9 @@ class Planner(Steps):
         same N waypoints, batch B or 1 (required by ``method: tgo``: the demonstration term, the
         variance-scaled margins and the metric come from it). weights: :class:`Weights`, (4,)
         or (B, 4) for the built-in terms, or (T,) / (B, T) for all of :attr:`term_names`.
-        record: keep the trajectory of every pass in ``result.history``. callback: called after
+        settings: per-problem values of the problem settings (:data:`PROBLEM_SETTINGS`: the
+        margins and the metric), a mapping of name to a number or a (B,) tensor, in place of the
+        config's. record: keep the trajectory of every pass in ``result.history``. callback: called after
         every pass as ``callback(pass, cost (B,), active (B,))`` (e.g. to drive a progress bar).
 
         A trial step whose cost or gradient is NaN or inf is rejected like any other failed
@@ -273,8 +309,8 @@ class Planner(Steps):
             raise ValueError(f"scene: expected {self.robot.task_dim}-D obstacles for robot '{self.robot.name}', got {scene.dim}-D")
         check_guide_batch(guide, B)
         lam = self._weights(weights, B, like) * self.cost_scales(init, guide)
-        terms = self.build_terms(scene, guide, like, lam)
-        band = self.metric_band(guide, B, N, like)
+        terms = self.build_terms(scene, guide, like, lam, settings)
+        band = self.metric_band(guide, B, N, like, settings)
         problem = Problem(terms, BandedCholesky(band), band, lam)
         lm = cfg.step is Step.LM
         order = 2 if lm else 1

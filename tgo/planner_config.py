@@ -193,6 +193,29 @@ class PlannerConfig:
         self.weights = _weights(self.weights)
         check_fields(self, "planner config")
 
+    def to_mapping(self, changed_only: bool = False) -> dict:
+        """The settings as plain values (modes as their strings, weights as a mapping), which
+        :meth:`from_mapping` reads back exactly. ``changed_only``: the method, cost scale and
+        weights, and only those other settings that differ from their defaults."""
+        ref = PlannerConfig() if changed_only else None
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if ref is not None and f.name not in ("method", "cost_scale", "weights") and v == getattr(ref, f.name):
+                continue
+            out[f.name] = ({k: float(x) for k, x in dataclasses.asdict(v).items()} if isinstance(v, Weights)
+                           else v.value if isinstance(v, enum.Enum) else v)
+        return out
+
+    def to_yaml(self, header: str = "", changed_only: bool = True) -> str:
+        """:meth:`to_mapping` as the YAML that ``tgo plan --config`` reads (floats written so that
+        they read back exactly), below ``header`` as comment lines."""
+        import yaml
+
+        lines = [f"# {line}".rstrip() for line in header.splitlines()]
+        body = yaml.safe_dump(self.to_mapping(changed_only), sort_keys=False, default_flow_style=None)
+        return "\n".join(lines + [body]).rstrip() + "\n"
+
     @classmethod
     def from_mapping(cls, values: Mapping) -> "PlannerConfig":
         """A config from a mapping of field names (e.g. a YAML file's); an unknown name raises."""

@@ -48,20 +48,7 @@ def _finite(text: str) -> float:
 
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .. import __version__
-
-    from .info import cmd_info
-    from .plan import cmd_plan
-    from .spheres import cmd_spheres
-
-    parser = _Parser(prog="tgo", description="Demonstration-guided trajectory optimization (Osa et al., RA-L 2017).")
-    parser.add_argument("--version", action="version", version=f"tgo {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-
-    p = sub.add_parser("plan", help="plan a trajectory from demonstrations around obstacles",
-                       description="Plan a trajectory from demonstrations around obstacles. Exit codes: 0 collision-free, "
-                                   "1 planned but not collision-free, 2 bad input.")
+def _robot_group(p) -> None:
     g = p.add_argument_group("robot")
     g.add_argument("--robot", required=True, help="built-in robot name (planar3, panda) or a URDF file")
     g.add_argument("--ee-link", help="URDF: end-effector link (default: the last link of the longest chain)")
@@ -74,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--joint-limit", action="append", type=_joint_range, default=[], metavar="JOINT=LOWER,UPPER",
                    help="URDF: limits of a joint (rad or m; repeatable), for a joint the URDF gives none or to narrow them")
     _package_path_flag(g)
+
+
+def _demonstrations_group(p, context: bool) -> None:
     g = p.add_argument_group("demonstrations")
     g.add_argument("--demos", required=True, nargs="+",
                    help="one .npz (tgo.Demonstrations.save, or plain arrays: one (M, N, D) array or one (T, D) array "
@@ -85,21 +75,24 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--trim-still", type=_finite, default=None, metavar="RAD",
                    help="bags: drop resting samples within this of the first/last sample, in every joint "
                         "(default 0.001)")
-    g.add_argument("--context", type=_finite, nargs="+", help="the task context to condition on (as many values as the demos')")
+    if context:
+        g.add_argument("--context", type=_finite, nargs="+", help="the task context to condition on (as many values as the demos')")
     g.add_argument("--align", choices=("dtw", "none"), default="dtw", help="time alignment of the demonstrations (default dtw)")
     g.add_argument("--smooth", type=_finite, default=0.0, help="Gaussian smoothing of the aligned demos, in samples (default 0)")
     g.add_argument("--bandwidth", type=_finite, default=0.1, help="kernel bandwidth h of the context weights (eq. 3)")
     g.add_argument("--cov-floor", type=_finite, default=0.01, help="covariance floor, a standard deviation in m")
-    g = p.add_argument_group("obstacles")
-    g.add_argument("--point-cloud", action="append", default=[], metavar="FILE",
-                   help="obstacle point cloud (.ply, .pcd, .xyz, .txt, .csv), repeatable")
-    g.add_argument("--obstacles", action="append", default=[], metavar="FILE",
-                   help="YAML file of obstacle primitives (spheres, boxes, cylinders), repeatable")
+    g.add_argument("--waypoints", type=int, default=64, help="trajectory waypoints N (default 64)")
+
+
+def _obstacle_flags(g) -> None:
     g.add_argument("--voxel", type=_finite, default=0.02, help="voxel size (m) of the point-cloud spheres (default 0.02)")
     g.add_argument("--units", choices=("m", "cm", "mm"), default=None,
                    help="unit of the point clouds and the default of obstacle YAMLs (default m; without --units, a scene "
                         "whose nearest obstacle is over twice the robot's reach from its base is refused as a likely "
                         "unit mistake)")
+
+
+def _planner_group(p) -> "argparse._ArgumentGroup":
     g = p.add_argument_group("planner")
     g.add_argument("--method", choices=("tgo", "chomp"), default=None, help="tgo (default) or the CHOMP baseline")
     g.add_argument("--config", metavar="FILE", help="YAML file of planner settings (tgo.PlannerConfig fields)")
@@ -113,7 +106,43 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
                    help="compile the optimizer's evaluation into one graph with torch.compile (the first plan "
                         "of a process pays the compile time; default off)")
-    g.add_argument("--waypoints", type=int, default=64, help="trajectory waypoints N (default 64)")
+    g.add_argument("--device", default="cpu", help="torch device to plan on: cpu (default), cuda, cuda:1, ...")
+    g.add_argument("--threads", type=int, default=0,
+                   help="torch intra-op threads on the CPU (default 0: torch's own choice; 1 is fastest for small robots)")
+    return g
+
+
+def _output_group(p, what: str) -> None:
+    g = p.add_argument_group("output")
+    g.add_argument("--out", required=True, help=f"output folder (created; {what})")
+    g.add_argument("--quiet", action="store_true", help="no progress bar or stage messages")
+    g.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .. import __version__
+
+    from .info import cmd_info
+    from .plan import cmd_plan
+    from .spheres import cmd_spheres
+    from .tune import cmd_tune
+
+    parser = _Parser(prog="tgo", description="Demonstration-guided trajectory optimization (Osa et al., RA-L 2017).")
+    parser.add_argument("--version", action="version", version=f"tgo {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("plan", help="plan a trajectory from demonstrations around obstacles",
+                       description="Plan a trajectory from demonstrations around obstacles. Exit codes: 0 collision-free, "
+                                   "1 planned but not collision-free, 2 bad input.")
+    _robot_group(p)
+    _demonstrations_group(p, context=True)
+    g = p.add_argument_group("obstacles")
+    g.add_argument("--point-cloud", action="append", default=[], metavar="FILE",
+                   help="obstacle point cloud (.ply, .pcd, .xyz, .txt, .csv), repeatable")
+    g.add_argument("--obstacles", action="append", default=[], metavar="FILE",
+                   help="YAML file of obstacle primitives (spheres, boxes, cylinders), repeatable")
+    _obstacle_flags(g)
+    g = _planner_group(p)
     g.add_argument("--seeds", type=int, default=1,
                    help="initial trajectories optimized together (smooth perturbations of the first; the best "
                         "collision-free one is kept; default 1)")
@@ -123,12 +152,48 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--goal", type=_finite, nargs="+", help="goal configuration (default: the conditional mean's)")
     g.add_argument("--duration", type=_finite, default=None,
                    help="duration (s) for the CSV time stamps (default: the demonstrations' mean duration, else 1)")
-    g.add_argument("--device", default="cpu", help="torch device to plan on: cpu (default), cuda, cuda:1, ...")
-    g = p.add_argument_group("output")
-    g.add_argument("--out", required=True, help="output folder (created; existing files of the same names are replaced)")
-    g.add_argument("--quiet", action="store_true", help="no progress bar or stage messages")
-    g.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
+    _output_group(p, "existing files of the same names are replaced")
     p.set_defaults(func=cmd_plan)
+
+    t = sub.add_parser("tune", help="tune the planner's weights and margins from obstacle-avoiding demonstrations",
+                       description="Tune the planner's cost weights and margins by CMA-ES (eq. 31) so that its plans "
+                                   "imitate obstacle-avoiding demonstrations, each recorded in its own scene. Writes "
+                                   "tuned.yaml (read by tgo plan --config), metrics.json, plans.npz, convergence.png, "
+                                   "tuning.rrd and the checkpoint it resumes from. Exit codes: 0 tuned, 2 bad input.")
+    _robot_group(t)
+    _demonstrations_group(t, context=False)
+    g = t.add_argument_group("avoiding demonstrations")
+    g.add_argument("--avoiding", required=True, metavar="FILE",
+                   help="YAML listing of the avoiding demonstrations, each with its scene, context and split (see README)")
+    g.add_argument("--penetration-tolerance", type=_finite, default=None, metavar="M",
+                   help="how far (m) an avoiding demonstration's body spheres may dip into its own scene (default 0.02)")
+    _obstacle_flags(g)
+    g = _planner_group(t)
+    g = t.add_argument_group("search")
+    g.add_argument("--search", metavar="FILE",
+                   help="YAML file of the search: parameters with bounds and scale, fixed and held weights, popsize, "
+                        "generations, seed, widen (see README; default: weights two decades around the planner's, "
+                        "min_margin and margin_scale)")
+    g.add_argument("--popsize", type=int, help="CMA-ES candidates per generation (default: CMA-ES's own, 4 + 3 ln k for k parameters; 8 for the default search)")
+    g.add_argument("--generations", type=int, help="CMA-ES generations (default 20)")
+    g.add_argument("--seed", type=int, help="seed of CMA-ES (>= 1, default 1)")
+    g.add_argument("--widen", type=int, help="times the box may widen past a bound the best point ends on (default 2)")
+    g.add_argument("--space", choices=("ee", "joint"), default="ee",
+                   help="distance of eq. 31: end effector (m, default) or joints (rad)")
+    g.add_argument("--collision-weight", type=_finite, default=1.0, metavar="W",
+                   help="L added per metre of a plan's deepest penetration, so that tuned plans stay collision-free "
+                        "(default 1; 0: eq. 31 as written)")
+    g.add_argument("--folds", type=int, default=5,
+                   help="k-fold cross-validation when the listing gives no split (default 5, at most one per demonstration)")
+    g.add_argument("--no-heldout", action="store_true",
+                   help="tune on every listed demonstration and evaluate on none (no split, no cross-validation)")
+    g.add_argument("--grid", type=int, default=0, metavar="K",
+                   help="also evaluate a grid of K values per searched parameter on the held-out demonstrations "
+                        "(K^k settings; default 0: none)")
+    g.add_argument("--max-problems", type=int, default=None, metavar="N",
+                   help="plan at most N problems per planner call (default: as many as a quarter of the free memory holds)")
+    _output_group(t, "its checkpoint.json is resumed from when it was written with the same inputs and settings")
+    t.set_defaults(func=cmd_tune)
 
     sp = sub.add_parser("spheres", help="fit body spheres to a URDF's collision geometry and write them as YAML and .rrd",
                         description="Fit compact body spheres to a URDF's collision meshes (and boxes; every shape with "

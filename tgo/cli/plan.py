@@ -20,7 +20,7 @@ import numpy as np
 from .arguments import sphere_options
 from .codes import EXIT_COLLISION, EXIT_OK
 from .outputs import OUTPUT_FILES, on_cpu, plan_metrics, seed_report, write_outputs
-from .settings import planner_config, torch_device
+from .settings import planner_config, set_threads, torch_device
 
 
 def _log(args, message: str) -> None:
@@ -66,6 +66,7 @@ def cmd_plan(args) -> int:
     if args.duration is not None and args.duration <= 0:
         raise InputError(f"--duration: expected a positive number of seconds, got {args.duration}")
     device = torch_device(args.device)
+    set_threads(args.threads)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out: {out} exists and is not a folder")

@@ -60,6 +60,25 @@ def planner_config(args) -> "PlannerConfig":
         raise InputError(str(exc)) from None
 
 
+def default_planner_config() -> "PlannerConfig":
+    """What ``tgo plan`` plans with when neither ``--config`` nor a planner flag is given."""
+    from ..planner_config import PlannerConfig, Weights
+
+    return PlannerConfig(cost_scale="normalized", weights=Weights(**NORMALIZED_WEIGHTS))
+
+
+def set_threads(n: int) -> None:
+    """``--threads``: torch's intra-op threads (0 keeps torch's own choice)."""
+    import torch
+
+    from ..inputs import InputError
+
+    if n < 0:
+        raise InputError(f"--threads: expected an integer >= 0, got {n}")
+    if n:
+        torch.set_num_threads(n)
+
+
 def torch_device(name: str):
     import torch
 

@@ -42,7 +42,8 @@ from ..robot import Robot
 from .bench_evaluation import bench_broad_phase, bench_evaluation
 from .bench_pk import PkPathRobot
 from .bench_robots import bench_urdf_info
-from .bench_planning import bench_compiled_plans, bench_convergence, bench_peer, bench_ur5_example, bookshelf
+from .bench_planning import (bench_compiled_plans, bench_convergence, bench_panda_tuning, bench_peer, bench_ur5_example,
+                             bookshelf)
 from .bench_problems import bench_planner, convergence_cases, evaluation_cases, panda_problems, plain_config
 from .bench_solvers import bench_banded, bench_block_banded
 from .bench_timing import evaluations_per_iteration, kernel_call, peak_rss_mb, plan_timing, timeit
@@ -95,6 +96,7 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
             "broad_phase": lambda: bench_broad_phase(cfg.broad_phase, repeats, dtype, device),
             "ur5_example": lambda: bench_ur5_example(max(1, repeats // 3)),
             "urdf_info": lambda: bench_urdf_info(max(1, repeats // 3)),
+            "panda_tuning": lambda: bench_panda_tuning(2 if quick else None),
         }
         unknown = sorted(set(only) - set(alone))
         if unknown:
@@ -174,6 +176,9 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
     progress("urdf_info")
     out["urdf_info"] = bench_urdf_info(max(1, repeats // 3))
 
+    progress("panda_tuning")
+    out["panda_tuning"] = bench_panda_tuning(2 if quick else None)
+
     progress("memory")
     big = max(sizes)
     # before the convergence item: a child's peak RSS starts from this process's (it is inherited at fork)
@@ -203,6 +208,10 @@ def summary(result: dict) -> str:
     if u and "plan_time_median_s" in u:
         lines.append(f"ur5 example: plan {u['plan_time_median_s']:.2f} s median of {len(u['plan_time_s'])}, {u['status']} "
                      f"in {u['iterations']} iterations, collision-free {u['collision_free']}")
+    t = result.get("panda_tuning")
+    if t and "tuning_time_s" in t:
+        lines.append(f"panda tuning: {t['tuning_time_s']:.0f} s tuning ({t['command_wall_s']:.0f} s the command), held-out L "
+                     f"{t['heldout_L']:.4g} against the default's {t['heldout_L_default']:.4g} (ratio {t['ratio_heldout']:.3f})")
     for name, r in (result.get("urdf_info") or {}).items():
         lines.append(f"tgo info {name}: {r['median_s']:.1f} s median, peak {r['peak_mb']:.0f} MB, exit {r['exit_code']}")
     lines += _row_lines(result, "broad_phase")

@@ -158,6 +158,36 @@ def bench_ur5_example(repeats: int) -> dict:
             "ee_deviation_from_mean_m": metrics["ee_deviation_from_mean_m"]}
 
 
+def bench_panda_tuning(generations: int | None = None) -> dict:
+    """The README's ``tgo tune`` example on the Panda (``tgo/data/panda_tuning``: avoiding
+    demonstrations of an independent demonstrator, six training and six held-out scenes) through
+    the command with its defaults, once: the tuning's wall time, the whole command's, and L of
+    the tuned and of ``tgo plan``'s default settings on both splits. ``generations`` shortens it
+    (None: the default budget)."""
+    import io
+    import tempfile
+
+    from .. import cli
+    from .. import data_path
+
+    listing = data_path("panda_tuning") / "avoiding.yaml"
+    with tempfile.TemporaryDirectory(prefix="tgo-bench-tune-") as tmp:
+        argv = ["tune", "--robot", "panda", "--demos", str(data_path("panda_demos.npz")), "--smooth", "3",
+                "--avoiding", str(listing), "--out", str(Path(tmp) / "run"), "--quiet"]
+        argv += ["--generations", str(generations)] if generations else []
+        t0 = time.perf_counter()
+        with contextlib.redirect_stdout(io.StringIO()):
+            code = cli.main(argv)
+        wall = time.perf_counter() - t0
+        if code != cli.EXIT_OK:
+            return {"exit_code": code}
+        m = json.loads((Path(tmp) / "run" / "metrics.json").read_text())
+    keys = ("train_L", "train_L_default", "heldout_L", "heldout_L_default", "ratio_train", "ratio_heldout", "tuned",
+            "on_bound", "evaluations", "generations", "tuning_time_s", "total_time_s")
+    return {**{k: m[k] for k in keys}, "command_wall_s": wall, "torch_threads": torch.get_num_threads(),
+            "verdicts": {n: v["verdict"] for n, v in m["sensitivity"].items() if isinstance(v, dict)}}
+
+
 def bookshelf(cfg, robot: Robot, dtype, device, quick: bool) -> dict:
     """Success and time per MotionBenchMaker problem: CHOMP (there are no demonstrations to guide
     tgo), from a straight line, with one seed (a plain plan) and with ``seeds`` seeds planned anytime

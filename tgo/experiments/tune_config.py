@@ -10,26 +10,21 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-from typing import Optional
+from typing import Dict, List, Optional
 
 from ..planner_config import TERM_NAMES
+from ..tuning import TuningConfig
 from .config import GradientName, StepName, name_enum
 
-__all__ = ["SpaceName", "WeightName", "BoundsConfig", "TunePlannerConfig", "TuneConfig", "register", "tuning_config"]
+__all__ = ["SpaceName", "WeightName", "TunePlannerConfig", "TuneConfig", "register", "tuning_config"]
 
 
 SpaceName = name_enum("SpaceName", ("ee", "joint"), __name__)
 WeightName = name_enum("WeightName", TERM_NAMES, __name__)
 
 
-@dataclasses.dataclass
-class BoundsConfig:
-    """(lo, hi) of every weight, searched in log10 space (the fixed weight's pair is unused)."""
-
-    smooth: list[float] = dataclasses.field(default_factory=lambda: [0.1, 10.0])
-    obs: list[float] = dataclasses.field(default_factory=lambda: [30.0, 3000.0])
-    demo: list[float] = dataclasses.field(default_factory=lambda: [0.005, 0.5])
-    man: list[float] = dataclasses.field(default_factory=lambda: [0.003, 0.3])
+def _default_bounds() -> dict:
+    return {"smooth": [0.1, 10.0], "obs": [30.0, 3000.0], "demo": [0.005, 0.5], "man": [0.003, 0.3]}
 
 
 @dataclasses.dataclass
@@ -52,13 +47,22 @@ class TuneConfig:
     space: SpaceName = SpaceName.ee  # distance of eq. 31: end effector (m) or joints (rad)
     fixed: WeightName = WeightName.smooth
     fixed_value: float = 1.0
-    bounds: BoundsConfig = dataclasses.field(default_factory=BoundsConfig)
+    # (lo, hi) of every weight (the fixed and held ones' pairs are unused) and of any continuous
+    # planner setting to search besides them (min_margin, margin_scale, ...)
+    bounds: Dict[str, List[float]] = dataclasses.field(default_factory=_default_bounds)
+    scales: Dict[str, str] = dataclasses.field(default_factory=dict)  # log | linear (default: log weights, linear settings)
+    hold: Dict[str, float] = dataclasses.field(default_factory=dict)  # weights kept at a value, not searched
+    widen: int = 2  # times the box may widen past a bound the best point ends on
+    widen_generations: Optional[int] = None  # generations after a widening; None = generations
+    default_weights: List[float] = dataclasses.field(default_factory=lambda: [1.0, 1000.0, 0.01, 0.0])  # the reference "default configuration"
+    grid: int = 0  # > 1: also evaluate a grid of that many values per searched parameter on the held-out scenes
     popsize: int = 10
     generations: int = 20
     sigma0: float = 0.25  # initial CMA-ES step, in units of the normalized log box
     seed: int = 1  # >= 1 (cma treats 0 as "random")
     init: Optional[list[float]] = None  # 4 initial weights; None = random in the log box (from seed)
     penalty: float = 1000.0  # L of a candidate whose plan gives a non-finite L
+    collision_weight: float = 1.0  # L added per metre of a plan's deepest penetration (0: eq. 31 as written)
     planner: TunePlannerConfig = dataclasses.field(default_factory=TunePlannerConfig)
     heldout: bool = True  # also evaluate θ̂ and θ* on the held-out scenes
     checkpoint: Optional[str] = "checkpoint.json"  # relative to the run dir; None = no checkpoint/resume
@@ -81,13 +85,19 @@ def _value(x):
 
 def tuning_config(cfg):
     """A :class:`tgo.tuning.TuningConfig` from a composed ``TuneConfig`` (DictConfig or dataclass)."""
-    from ..tuning import TuningConfig
-
-    b = cfg.bounds
+    fixed = _value(cfg.fixed)
+    hold = {str(k): float(v) for k, v in cfg.hold.items()}
+    weights = [n for n in TERM_NAMES if n != fixed and n not in hold]
+    # the weights' pairs that are searched, and every setting's
+    bounds = {str(n): [float(x) for x in v] for n, v in cfg.bounds.items() if n not in TERM_NAMES or n in weights}
     return TuningConfig(
-        fixed=_value(cfg.fixed),
+        fixed=fixed,
         fixed_value=float(cfg.fixed_value),
-        bounds={n: [float(x) for x in getattr(b, n)] for n in ("smooth", "obs", "demo", "man")},
+        bounds=bounds,
+        scales={str(k): str(v) for k, v in cfg.scales.items()},
+        hold=hold,
+        widen=int(cfg.widen),
+        widen_generations=None if cfg.widen_generations is None else int(cfg.widen_generations),
         popsize=int(cfg.popsize),
         generations=int(cfg.generations),
         sigma0=float(cfg.sigma0),

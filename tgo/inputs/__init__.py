@@ -21,6 +21,7 @@ Example::
         print(hit)        # "body sphere 3 on link 'panda_link4' and box 'table' (penetration 0.012 m)"
 """
 
+from .avoiding import AvoidingDemonstration, load_avoiding
 from .demonstrations import (
     DEFAULT_TRIM_STILL,
     duplicate_demonstrations,
@@ -51,4 +52,6 @@ __all__ = [
     "npz_array_name",
     "millimetre_warning",
     "read_yaml",
+    "AvoidingDemonstration",
+    "load_avoiding",
 ]
