@@ -17,7 +17,7 @@ from tgo.experiments.bench import PkPathRobot, bench_banded, panda_problems
 ROOT = Path(__file__).resolve().parents[1]
 ITEMS = ("single_plan", "batched", "pk_ratio", "banded_solve", "block_banded_solve", "kernel_overhead", "convergence",
          "memory", "bookshelf", "evaluation", "compiled_plans", "broad_phase",
-         "ur5_example")
+         "ur5_example", "panda_tuning")
 
 
 def test_pk_path_robot_matches_tgo_kinematics():
@@ -147,6 +147,11 @@ def test_bench_script_writes_every_item(tmp_path):
     for label in ("eager", "compiled"):
         run = plans[label]
         assert run["waypoint_iters_per_s"] == pytest.approx(run["iterations_sum"] * plans["N"] / run["time_s"], rel=1e-12)
+    tune = data["panda_tuning"]  # one generation of four candidates: that the item runs and its ratios are its own
+    assert (tune["generations"], tune["evaluations"]) == (1, 4) and isinstance(tune["on_bound"], list)
+    assert_ratios(tune, {"ratio_train": ("train_L", "train_L_default"), "ratio_heldout": ("heldout_L", "heldout_L_default")})
+    assert set(tune["tuned"]) == {"smooth", "obs", "demo", "man", "min_margin", "margin_scale"}
+    assert tune["tuning_time_s"] < tune["total_time_s"] <= tune["command_wall_s"]
     shelf = {k: v for k, v in data["bookshelf"].items() if k != "settings"}
     assert shelf
     for row in shelf.values():

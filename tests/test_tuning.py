@@ -354,3 +354,26 @@ def test_fit_from_random_weights(data, robot, seed):
     hobj = Objective(robot, data.planner_config(), data.guide(robot), held.demos, held.scenes())
     ratio = hobj.evaluate([res.theta_best, data.theta_star]).L
     assert ratio[0] <= 1.1 * ratio[1], (ratio[0] / ratio[1], res.theta_best)
+
+
+# ------------------------------------------------------------------ demonstrations tgo's planner did not make
+@pytest.mark.slow
+def test_tuning_imitates_an_independent_demonstrator(tmp_path):
+    """On the planar set whose avoiding demonstrations come from tgo.experiments.demonstrator (no
+    θ*), the weights and margins tuned by the script imitate the held-out demonstrations at most
+    0.7x as badly as the experiments' default configuration, and within 1.1x of the best of a 3^5
+    grid chosen on the held-out scenes themselves; whatever ends on a bound is in the report."""
+    out = tmp_path / "run"
+    args = [f"hydra.run.dir={out}", f"dataset={tgo.data_path('planar_avoidance_independent.npz')}", "search=margins",
+            "grid=3", "seed=1", "rerun=false", "figures=false", "progress=false"]
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "tune.py"), *args], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=2400)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["theta_star"] is None and m["penalties"] == 0
+    assert set(m["searched"]) == {"obs", "demo", "man", "min_margin", "margin_scale"}
+    assert len(m["grid"]["L"]) == 3 ** 5
+    assert m["ratio_heldout_default"] <= 0.7, m["ratio_heldout_default"]
+    assert m["ratio_heldout_grid"] <= 1.1, m["ratio_heldout_grid"]
+    for b in m["on_bound"]:  # reported, in metrics.json with its sensitivity verdict and in one printed line
+        assert b["name"] in m["sensitivity"] and b["name"] in proc.stdout

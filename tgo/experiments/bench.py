@@ -96,7 +96,7 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
             "broad_phase": lambda: bench_broad_phase(cfg.broad_phase, repeats, dtype, device),
             "ur5_example": lambda: bench_ur5_example(max(1, repeats // 3)),
             "urdf_info": lambda: bench_urdf_info(max(1, repeats // 3)),
-            "panda_tuning": lambda: bench_panda_tuning(2 if quick else None),
+            "panda_tuning": lambda: bench_panda_tuning(quick),
         }
         unknown = sorted(set(only) - set(alone))
         if unknown:
@@ -177,7 +177,7 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
     out["urdf_info"] = bench_urdf_info(max(1, repeats // 3))
 
     progress("panda_tuning")
-    out["panda_tuning"] = bench_panda_tuning(2 if quick else None)
+    out["panda_tuning"] = bench_panda_tuning(quick)
 
     progress("memory")
     big = max(sizes)

@@ -158,23 +158,24 @@ def bench_ur5_example(repeats: int) -> dict:
             "ee_deviation_from_mean_m": metrics["ee_deviation_from_mean_m"]}
 
 
-def bench_panda_tuning(generations: int | None = None) -> dict:
+def bench_panda_tuning(quick: bool = False) -> dict:
     """The README's ``tgo tune`` example on the Panda (``tgo/data/panda_tuning``: avoiding
-    demonstrations of an independent demonstrator, six training and six held-out scenes) through
-    the command with its defaults, once: the tuning's wall time, the whole command's, and L of
-    the tuned and of ``tgo plan``'s default settings on both splits. ``generations`` shortens it
-    (None: the default budget)."""
+    demonstrations of an independent demonstrator, twelve training and twelve held-out scenes)
+    through the command as the README gives it, once: the tuning's wall time, the whole command's, and L of
+    the tuned and of ``tgo plan``'s default settings on both splits. ``quick`` runs one generation of four
+    candidates without widening, which only shows that the item runs."""
     import io
     import tempfile
 
     from .. import cli
     from .. import data_path
 
-    listing = data_path("panda_tuning") / "avoiding.yaml"
+    folder = data_path("panda_tuning")
     with tempfile.TemporaryDirectory(prefix="tgo-bench-tune-") as tmp:
-        argv = ["tune", "--robot", "panda", "--demos", str(data_path("panda_demos.npz")), "--smooth", "3",
-                "--avoiding", str(listing), "--out", str(Path(tmp) / "run"), "--quiet"]
-        argv += ["--generations", str(generations)] if generations else []
+        argv = ["tune", "--robot", "panda", "--demos", str(data_path("panda_demos.npz")), "--smooth", "3", "--waypoints", "32",
+                "--config", str(folder / "planner.yaml"), "--avoiding", str(folder / "avoiding.yaml"),
+                "--out", str(Path(tmp) / "run"), "--quiet"]
+        argv += ["--generations", "1", "--popsize", "4", "--widen", "0"] if quick else []
         t0 = time.perf_counter()
         with contextlib.redirect_stdout(io.StringIO()):
             code = cli.main(argv)
