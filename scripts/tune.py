@@ -61,6 +61,12 @@ def main(cfg: DictConfig) -> None:
           f"{m['evaluations']} evaluations, {m['penalties']} penalised, {m['wall_time_s']:.1f} s; wrote {out}")
     for line in report_lines(m["on_bound"], m["widenings"], m["sensitivity"], m["searched"]):
         print(f"[tune] {line}")
+    for split in ("train", "heldout"):
+        free = m.get(f"collision_free_{split}")
+        if free is not None and not all(free):
+            deepest = max(m[f"penetration_{split}_m"])
+            print(f"[tune] warning: {free.count(False)} of the {len(free)} {split} plans with the tuned values are not "
+                  f"collision-free (deepest {100 * deepest:.1f} cm); raise collision_weight to trade imitation for clearance")
 
 
 if __name__ == "__main__":

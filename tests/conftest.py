@@ -1,3 +1,5 @@
+import atexit
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -10,6 +12,8 @@ torch.set_num_threads(min(2, torch.get_num_threads()))
 try:  # hypothesis keeps caches in ./.hypothesis; tests write only to temporary folders
     from hypothesis.configuration import set_hypothesis_home_dir
 
-    set_hypothesis_home_dir(tempfile.mkdtemp(prefix="tgo-hypothesis-"))
+    _home = tempfile.mkdtemp(prefix="tgo-hypothesis-")
+    set_hypothesis_home_dir(_home)
+    atexit.register(shutil.rmtree, _home, ignore_errors=True)  # removed when the test process ends
 except ImportError:
     pass
