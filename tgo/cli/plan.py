@@ -8,7 +8,6 @@ Example::
 
 from __future__ import annotations
 
-import os
 import shutil
 import sys
 import tempfile
@@ -17,10 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .arguments import sphere_options
 from .codes import EXIT_COLLISION, EXIT_OK
 from .outputs import OUTPUT_FILES, on_cpu, plan_metrics, seed_report, write_outputs
-from .settings import planner_config, set_threads, torch_device
+from .settings import output_folder, robot_from_args, planner_config, set_threads, torch_device
 
 
 def _log(args, message: str) -> None:
@@ -67,17 +65,10 @@ def cmd_plan(args) -> int:
         raise InputError(f"--duration: expected a positive number of seconds, got {args.duration}")
     device = torch_device(args.device)
     set_threads(args.threads)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out: {out} exists and is not a folder")
-    existing = next(p for p in (out, *out.absolute().parents) if p.exists())
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise InputError(f"--out: cannot write into {existing} (permission denied)")
+    out = output_folder(args.out)
 
     # ---------------------------------------------------------------- inputs (all checked before any output)
-    robot = inputs.load_robot(args.robot, args.ee_link, args.body_spheres, dict(args.fixed_joint) or None, args.task_axes,
-                              args.package_path, dict(args.joint_limit) or None, sphere_options(args))
-    inputs.require_joint_limits(robot)
+    robot = robot_from_args(args)
     _log(args, f"robot '{robot.name}': {robot.dof} joints, {robot.num_body_spheres} body spheres, end effector "
                f"'{robot.end_effector_link}'")
     trim = inputs.DEFAULT_TRIM_STILL if args.trim_still is None else args.trim_still

@@ -96,3 +96,30 @@ def torch_device(name: str):
     if device.type == "cuda" and device.index is not None and device.index >= torch.cuda.device_count():
         raise InputError(f"--device: '{name}' requested, but only {torch.cuda.device_count()} CUDA device(s) exist")
     return device
+
+
+def output_folder(name) -> Path:
+    """``--out``: the folder, checked to be a folder (or not yet there) and writable, before any work."""
+    import os
+
+    from ..inputs import InputError
+
+    out = Path(name)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out: {out} exists and is not a folder")
+    existing = next(p for p in (out, *out.absolute().parents) if p.exists())
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise InputError(f"--out: cannot write into {existing} (permission denied)")
+    return out
+
+
+def robot_from_args(args):
+    """The robot of the robot flags (``--robot``, ``--ee-link``, body spheres, fixed joints and
+    limits), with joint limits required."""
+    from .. import inputs
+    from .arguments import sphere_options
+
+    robot = inputs.load_robot(args.robot, args.ee_link, args.body_spheres, dict(args.fixed_joint) or None, args.task_axes,
+                              args.package_path, dict(args.joint_limit) or None, sphere_options(args))
+    inputs.require_joint_limits(robot)
+    return robot

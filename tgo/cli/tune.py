@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import shutil
 import sys
 import tempfile
@@ -32,8 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .codes import EXIT_OK
-from .arguments import sphere_options
-from .settings import default_planner_config, planner_config, set_threads, torch_device
+from .settings import output_folder, robot_from_args, default_planner_config, planner_config, set_threads, torch_device
 
 OUTPUT_FILES = ("tuned.yaml", "metrics.json", "plans.npz", "convergence.png", "tuning.rrd")
 
@@ -103,17 +101,10 @@ def cmd_tune(args) -> int:
                                              "seed": args.seed, "widen": args.widen})
     device = torch_device(args.device)
     set_threads(args.threads)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out: {out} exists and is not a folder")
-    existing = next(p for p in (out, *out.absolute().parents) if p.exists())
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise InputError(f"--out: cannot write into {existing} (permission denied)")
+    out = output_folder(args.out)
 
     # ---------------------------------------------------------------- inputs (all checked before any output)
-    robot = inputs.load_robot(args.robot, args.ee_link, args.body_spheres, dict(args.fixed_joint) or None, args.task_axes,
-                              args.package_path, dict(args.joint_limit) or None, sphere_options(args))
-    inputs.require_joint_limits(robot)
+    robot = robot_from_args(args)
     trim = inputs.DEFAULT_TRIM_STILL if args.trim_still is None else args.trim_still
     demos = inputs.load_demonstrations(args.demos, robot, args.topic, args.split_gap, trim)
     tol = DEFAULT_PENETRATION_TOLERANCE if args.penetration_tolerance is None else args.penetration_tolerance
