@@ -80,7 +80,7 @@ evaluation:
   plan_cases: [planar_B1_N60, planar_B64_N60]
   quick_plan_cases: [planar_B1_N60]
 
-# the broad phase of tgo.broadphase: one evaluation against large point clouds, plain search and grid
+# the broad phase of tgo.scene.broadphase: one evaluation against large point clouds, plain search and grid
 broad_phase:
   waypoints: 64
   subsamples: 2

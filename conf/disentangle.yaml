@@ -1,5 +1,5 @@
 # Rope-disentangling experiment on a Franka Panda (paper Sec. IV-B, Fig. 5-10).
-# Schema: tgo/experiments/disentangle_config.py (DisentangleConfig).
+# Schema: tgo/experiments/disentangle/config.py (DisentangleConfig).
 #   python scripts/disentangle.py                              # tgo (+ CHOMP) on panda_scene=mid
 #   python scripts/disentangle.py panda_scene=end
 #   python scripts/disentangle.py -m panda_scene=mid,end

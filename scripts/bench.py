@@ -1,4 +1,4 @@
-"""Speed benchmarks of tgo (Hydra app, ``conf/bench.yaml``); logic in :mod:`tgo.experiments.bench`.
+"""Speed benchmarks of tgo (Hydra app, ``conf/bench.yaml``); logic in :mod:`tgo.experiments.bench.suite`.
 
     python scripts/bench.py                  # writes bench.json
     python scripts/bench.py quick=true       # a reduced run (6-10 min measured on 2 shared CPU cores, torch 2.13 CPU, float64)
@@ -16,7 +16,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from tgo.experiments import bench
+from tgo.experiments.bench import suite as bench
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from tgo.experiments.disentangle import run
-from tgo.experiments.disentangle_config import register
+from tgo.experiments.disentangle.experiment import run
+from tgo.experiments.disentangle.config import register
 from tgo.experiments.runner import hydra_run
 
 register()

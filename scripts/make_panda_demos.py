@@ -5,7 +5,7 @@ common home pose the hand approaches the can, circles its axis once 3.5 cm above
 retreats to a drop-off pose that varies by ~8 cm between demonstrations. Joint trajectories come
 from damped-least-squares IK (pytorch-kinematics' Jacobian), warm-started along the path; every
 demonstration has its own duration (160-240 samples) and timing. See
-tgo.experiments.disentangle_demos.make_demos.
+tgo.experiments.disentangle.demos.make_demos.
 
     python scripts/make_panda_demos.py            # writes tgo/data/panda_demos.npz
     python scripts/make_panda_demos.py --out x.npz --seed 3 --num 8
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from tgo.experiments.disentangle_demos import make_demos
+from tgo.experiments.disentangle.demos import make_demos
 
 
 def main() -> None:

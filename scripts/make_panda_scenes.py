@@ -2,7 +2,7 @@
 
 For each scene, the can position and the obstacle layout are read from conf/panda_scene/<scene>.yaml;
 the demonstrations are conditioned on the can (with the experiment's default settings) and the
-obstacles are placed relative to the predicted TCP path (tgo.experiments.disentangle_clouds.scene_obstacles):
+obstacles are placed relative to the predicted TCP path (tgo.experiments.disentangle.clouds.scene_obstacles):
 `mid` puts a box where it cuts the loop half-way round, `end` a bottle and a box beside the
 retreat. The surfaces of the can and of the obstacles are sampled every 6 mm with 1.5 mm of
 Gaussian noise, as a depth camera would see them, and written as binary PLY files, with a JSON
@@ -21,13 +21,13 @@ from pathlib import Path
 import torch
 import yaml
 
-from tgo.experiments.disentangle import fit_model
-from tgo.experiments.disentangle_clouds import scene_clouds
-from tgo.experiments.disentangle_demos import load_demos
-from tgo.experiments.disentangle_scenes import SCENE_DIR
-from tgo.experiments.disentangle_config import DisentangleConfig
-from tgo.pointcloud import save_point_cloud
-from tgo.robot import Robot
+from tgo.experiments.disentangle.experiment import fit_model
+from tgo.experiments.disentangle.clouds import scene_clouds
+from tgo.experiments.disentangle.demos import load_demos
+from tgo.experiments.disentangle.scenes import SCENE_DIR
+from tgo.experiments.disentangle.config import DisentangleConfig
+from tgo.scene.pointcloud import save_point_cloud
+from tgo.robot.robot import Robot
 
 ROOT = Path(__file__).resolve().parents[1]
 CAN_COLOR = (240, 150, 20)

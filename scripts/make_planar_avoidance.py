@@ -38,8 +38,8 @@ import numpy as np
 import torch
 
 import tgo
-from tgo.avoidance import AvoidanceSet, planner_config_to_dict
-from tgo.tuning_objective import trajectory_distance
+from tgo.tuning.avoidance import AvoidanceSet, planner_config_to_dict
+from tgo.tuning.objective import trajectory_distance
 
 THETA_STAR = [1.0, 500.0, 0.03, 0.05]  # [smooth, obs, demo, man]; the planar defaults are [1, 1000, 0.1, 0]
 WAYPOINTS = 40
@@ -149,7 +149,7 @@ def make(seed: int = 4) -> AvoidanceSet:
         "align_smooth": ALIGN_SMOOTH,
         "cov_floor": COV_FLOOR,
         "planner": {k: v for k, v in planner_config_to_dict(cfg).items() if k != "weights"},
-        "theta_star": dict(zip(tgo.planner_config.TERM_NAMES, THETA_STAR)),
+        "theta_star": dict(zip(tgo.optim.planner_config.TERM_NAMES, THETA_STAR)),
         "radius": RADIUS,
         "depth_range": list(DEPTH),
         "phase_range": list(PHASES),

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tgo.demos import Demonstrations
+from tgo.demos.demonstrations import Demonstrations
 
 Q_START = np.array([-0.7, 0.9, 0.7])
 Q_GOAL = np.array([1.9, 0.5, 0.3])

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 import tgo
-from tgo.avoidance import AvoidanceSet
+from tgo.tuning.avoidance import AvoidanceSet
 from tgo.experiments.demonstrator import Demonstrator
 
 CLEARANCE = 0.07  # m, the demonstrator's target clearance

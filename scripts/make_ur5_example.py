@@ -21,9 +21,9 @@ import numpy as np
 import torch
 import yaml
 
-from tgo.pointcloud import save_point_cloud
-from tgo.robot import Robot
-from tgo.packages import find_example_robot_data
+from tgo.scene.pointcloud import save_point_cloud
+from tgo.robot.robot import Robot
+from tgo.robot.packages import find_example_robot_data
 
 OUT = Path(__file__).resolve().parents[1] / "tgo" / "data" / "ur5_example"
 JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"]

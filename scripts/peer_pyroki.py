@@ -5,7 +5,7 @@
     python scripts/peer_pyroki.py --scene late --iterations 100 --repeats 5
     python scripts/peer_pyroki.py --trajectory --out pyroki.json
 
-Logic and formulation: :mod:`tgo.experiments.peer`. The machine may be shared and noisy:
+Logic and formulation: :mod:`tgo.experiments.bench.peer`. The machine may be shared and noisy:
 quote timings from one run.
 """
 
@@ -16,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-from tgo.experiments.peer import plan_planar_pyroki, pyroki_available
+from tgo.experiments.bench.peer import plan_planar_pyroki, pyroki_available
 
 
 def main(argv=None) -> int:

@@ -36,7 +36,7 @@ from omegaconf import DictConfig
 
 from tgo.experiments.tune import run
 from tgo.experiments.tune_config import register
-from tgo.tuning_report import report_lines
+from tgo.tuning.report import report_lines
 
 register()
 CONF = str(Path(__file__).resolve().parents[1] / "conf")

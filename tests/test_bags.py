@@ -1,4 +1,4 @@
-"""Demonstrations from ROS bags (:mod:`tgo.bags`), written here with rosbags' own writers: ROS 1 ``.bag``
+"""Demonstrations from ROS bags (:mod:`tgo.demos.bags`), written here with rosbags' own writers: ROS 1 ``.bag``
 and ROS 2 folders with ``.db3`` and ``.mcap`` storage, read back through the library and ``tgo plan``."""
 
 from __future__ import annotations
@@ -12,7 +12,8 @@ import pytest
 pytest.importorskip("rosbags")
 
 import tgo
-from tgo import bags, cli, inputs
+from tgo import cli, inputs
+from tgo.demos import bags
 
 JOINTS = ["joint1", "joint2", "joint3"]
 EPOCH_NS = 1_700_000_000 * 10**9

@@ -1,4 +1,4 @@
-"""Tests for tgo.band_storage, tgo.banded and tgo.prefix_scan: band storage, banded Cholesky, scan-based
+"""Tests for tgo.linalg.band_storage, tgo.linalg.banded and tgo.linalg.prefix_scan: band storage, banded Cholesky, scan-based
 solve vs dense / sequential solves."""
 
 import functools
@@ -10,8 +10,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import tgo.banded
-from tgo.band_storage import (
+import tgo.linalg.banded
+from tgo.linalg.band_storage import (
     banded_from_dense,
     banded_matvec,
     banded_to_dense,
@@ -19,7 +19,7 @@ from tgo.band_storage import (
     block_banded_matvec,
     block_banded_to_dense,
 )
-from tgo.banded import BandedCholesky, BlockBandedCholesky, banded_cholesky, solve_banded_spd
+from tgo.linalg.banded import BandedCholesky, BlockBandedCholesky, banded_cholesky, solve_banded_spd
 
 DTYPE = torch.float64
 SEED = 1234
@@ -390,7 +390,7 @@ def test_property_solve_matches_dense(p, n, B, R, kind, seed):
 def test_planner_metric_matches_dense_within_1e10(B, n):
     """The metric the planner factors, M = KᵀWK/dt with W from eq. 29 over a random smooth σ
     profile (W in [0.01, 1]), solved for 7 joint columns, equals the dense solve within 1e-10."""
-    from tgo.metric import metric_band, metric_weights
+    from tgo.optim.metric import metric_band, metric_weights
 
     gen = torch.Generator().manual_seed(B + n)
     t = torch.linspace(0, 1, n + 2, dtype=torch.float64)
@@ -449,7 +449,7 @@ BASES = ("cyclic", "default")
 @pytest.fixture(params=BASES)
 def base(request, monkeypatch):
     if request.param == "cyclic":
-        monkeypatch.setattr(tgo.banded, "DENSE_BASE_WORK", 0)
+        monkeypatch.setattr(tgo.linalg.banded, "DENSE_BASE_WORK", 0)
     return request.param
 
 

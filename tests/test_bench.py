@@ -12,7 +12,7 @@ import pytest
 import torch
 
 import tgo
-from tgo.experiments.bench import PkPathRobot, bench_banded, panda_problems
+from tgo.experiments.bench.suite import PkPathRobot, bench_banded, panda_problems
 
 ROOT = Path(__file__).resolve().parents[1]
 ITEMS = ("single_plan", "batched", "pk_ratio", "banded_solve", "block_banded_solve", "kernel_overhead", "convergence",

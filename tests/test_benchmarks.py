@@ -12,13 +12,13 @@ import torch
 import yaml
 
 import tgo
-from tgo.benchmarks import (
+from tgo.scene.motionbenchmaker import (
     BenchmarkProblem,
     immobile_spheres,
     load_motionbenchmaker,
     without_immobile_spheres,
 )
-from tgo.world import quaternion_matrix
+from tgo.scene.world import quaternion_matrix
 
 BOOKSHELF = Path(os.environ.get("TGO_MOTIONBENCHMAKER", tgo.data_path("motionbenchmaker/bookshelf_small_panda.yaml")))
 needs_bookshelf = pytest.mark.skipif(not BOOKSHELF.is_file(), reason=f"{BOOKSHELF} not found")
@@ -160,8 +160,8 @@ def test_immobile_spheres_and_start_clearance(bookshelf):
     assert robot.num_body_spheres == panda.num_body_spheres - int(mask.sum())
     q = torch.stack([p.start for p in problems])[:, None].expand(-1, 3, -1).contiguous()
     scene = tgo.Scene.stack([p.scene for p in problems])
-    free_full, _ = tgo.collision_check(panda, scene, q)
-    free, clearance = tgo.collision_check(robot, scene, q)
+    free_full, _ = tgo.scene.collision_check(panda, scene, q)
+    free, clearance = tgo.scene.collision_check(robot, scene, q)
     assert not free_full.any() and free.all() and (clearance > 0.1).all()
     x0, _ = panda.end_effector(q)
     x1, _ = robot.end_effector(q)

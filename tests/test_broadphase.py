@@ -9,8 +9,8 @@ import pytest
 import torch
 
 import tgo
-from tgo import broadphase
-from tgo import evaluation as evaluation_module
+from tgo.scene import broadphase
+from tgo.optim import evaluation as evaluation_module
 
 from common import PLANAR_WEIGHTS, planar_guide
 

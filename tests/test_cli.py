@@ -23,8 +23,8 @@ import yaml
 
 import tgo
 from tgo import cli
-from tgo.blueprint import read_blueprint
-from tgo.recording import read_recording
+from tgo.viz.blueprint import read_blueprint
+from tgo.viz.recording import read_recording
 
 CORPUS = Path(__file__).parent / "corpus"
 CASES = yaml.safe_load((CORPUS / "cases.yaml").read_text())["cases"]
@@ -93,7 +93,7 @@ def test_plan_writes_every_output(tmp_path, capsys):
     import torch
 
     scene = tgo.Scene.spheres(torch.tensor([[1.1, 0.5]], dtype=torch.float64), torch.tensor([0.1], dtype=torch.float64))
-    free, clearance = tgo.collision_check(robot, scene, torch.as_tensor(q)[None])
+    free, clearance = tgo.scene.collision_check(robot, scene, torch.as_tensor(q)[None])
     assert bool(free[0]) and abs(float(clearance[0]) - m["min_clearance_m"]) < 1e-12
     info = read_recording(out / "plan.rrd")
     for entity in ("world/demos/0", "world/distribution/covariance", "world/scene/sphere", "world/paths/tgo", "costs/tgo/total",
@@ -326,7 +326,7 @@ def test_multiple_seeds(tmp_path, capsys):
     with np.load(out / "trajectory.npz") as f:
         q = torch.as_tensor(f["q"])[None]
     scene = tgo.Scene.spheres(torch.tensor([[x, y]], dtype=torch.float64), torch.tensor([0.05], dtype=torch.float64))
-    free, clearance = tgo.collision_check(robot, scene, q)
+    free, clearance = tgo.scene.collision_check(robot, scene, q)
     assert bool(free[0]) == m["collision_free"] and float(clearance[0]) == pytest.approx(m["min_clearance_m"], abs=1e-12)
     np.testing.assert_allclose(q[0, [0, -1]].numpy(), mean[[0, -1]].numpy(), atol=1e-12)
 

@@ -18,7 +18,7 @@ import yaml
 
 import tgo
 from tgo import cli
-from tgo.avoidance import AvoidanceSet
+from tgo.tuning.avoidance import AvoidanceSet
 from tgo.cli.tune import OUTPUT_FILES
 
 GUIDE = ["--robot", "planar3", "--demos", str(tgo.data_path("planar_demos.npz")), "--smooth", "3", "--waypoints", "40"]
@@ -93,11 +93,11 @@ def test_tune_writes_every_output(tuned):
     # the default is what tgo plan uses without --config
     assert m["default"] == {"smooth": 1.0, "obs": 1000.0, "demo": 1.0, "man": 0.0, "min_margin": 0.03, "margin_scale": 1.0}
     for name in m["search"]["initial"]["parameters"]:
-        assert m["sensitivity"][name]["verdict"] in tgo.tuning_report.VERDICTS
+        assert m["sensitivity"][name]["verdict"] in tgo.tuning.report.VERDICTS
     with np.load(out / "plans.npz", allow_pickle=False) as f:
         assert f["tuned"].shape == f["demos"].shape == f["default"].shape == (4, 40, 3)
         assert [str(n) for n in f["names"]] == ["avoid_0", "avoid_1", "avoid_2", "avoid_3"]
-    from tgo.recording import read_recording
+    from tgo.viz.recording import read_recording
 
     entities = set(read_recording(out / "tuning.rrd")["entities"])
     assert {"world/train/avoid_0/demonstration", "world/heldout/avoid_3/tuned", "world/heldout/avoid_3/default",
@@ -109,7 +109,7 @@ def test_tgo_plan_with_tuned_yaml_plans_with_exactly_the_tuned_values(tuned, tmp
     m = json.loads((out / "metrics.json").read_text())
     cfg = tgo.PlannerConfig.from_mapping(yaml.safe_load((out / "tuned.yaml").read_text()))
     for name, value in m["tuned"].items():  # the values themselves, bit for bit
-        got = getattr(cfg.weights, name) if name in tgo.planner_config.TERM_NAMES else getattr(cfg, name)
+        got = getattr(cfg.weights, name) if name in tgo.optim.planner_config.TERM_NAMES else getattr(cfg, name)
         assert got == value, name
     assert cfg.iterations == 30 and cfg.subsamples == 2  # the base config's settings are kept
     with np.load(out / "plans.npz", allow_pickle=False) as f:
@@ -123,7 +123,7 @@ def test_tgo_plan_with_tuned_yaml_plans_with_exactly_the_tuned_values(tuned, tmp
         with np.load(tmp_path / f"plan{i}" / "trajectory.npz", allow_pickle=False) as f:
             np.testing.assert_allclose(f["q"], plans[i], atol=1e-8)
         pm = json.loads((tmp_path / f"plan{i}" / "metrics.json").read_text())
-        assert pm["planner"]["weights"] == {n: m["tuned"][n] for n in tgo.planner_config.TERM_NAMES}
+        assert pm["planner"]["weights"] == {n: m["tuned"][n] for n in tgo.optim.planner_config.TERM_NAMES}
 
 
 def test_rerun_resumes_from_the_checkpoint(tuned, fast_config, capsys):

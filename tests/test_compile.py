@@ -10,9 +10,9 @@ import pytest
 import torch
 
 import tgo
-from tgo import evaluation as evaluation_module
-from tgo.cost_term import CostTerm, TermEvaluation
-from tgo.experiments.bench import panda_problems
+from tgo.optim import evaluation as evaluation_module
+from tgo.optim.cost_term import CostTerm, TermEvaluation
+from tgo.experiments.bench.suite import panda_problems
 
 from common import PLANAR_WEIGHTS, obstacle_on_mean, planar_guide
 
@@ -49,8 +49,8 @@ def test_the_evaluation_is_one_graph(case, order):
         args = _planar("chomp", gradient="functional")
     elif case == "panda_chomp":
         args = _panda()
-    else:  # enough obstacle spheres for the point-cloud search (tgo.signed_distance.EXACT_SPHERES)
-        args = _panda(obstacles=tgo.signed_distance.EXACT_SPHERES + 4)
+    else:  # enough obstacle spheres for the point-cloud search (tgo.scene.signed_distance.EXACT_SPHERES)
+        args = _panda(obstacles=tgo.scene.signed_distance.EXACT_SPHERES + 4)
     ex = _explain(*args, order)
     reasons = [b.reason for b in ex.break_reasons]
     assert ex.graph_break_count == 0, reasons

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 import tgo
-from tgo.costs import local_collision_cost
+from tgo.optim.costs import local_collision_cost
 import planar_arm
 from common import BATCH_SIZES, MIXED_URDF, generator, smooth_trajectory
 
@@ -206,7 +206,7 @@ def test_exact_obstacle_gradient_converges_to_the_functional_gradient(robot):
 def test_manipulability_analytic_gradient_equals_autograd(robots, name):
     """d√det(JJᵀ)/dq from the closed form (no autograd) against autograd of a second FK pass,
     on revolute and prismatic joints; and the projected cost gradients agree."""
-    from tgo.costs import manipulability
+    from tgo.optim.costs import manipulability
 
     robot = robots[name]
     traj = random_trajectory(robot, 2, 7, seed=3)
@@ -226,7 +226,7 @@ def test_manipulability_analytic_gradient_equals_autograd(robots, name):
 
 @pytest.mark.parametrize("P", [1, 2, 3, 4])
 def test_adjugate_equals_det_times_inverse(P):
-    from tgo.costs import adjugate
+    from tgo.optim.costs import adjugate
 
     A = torch.randn(5, P, P, generator=generator(P), dtype=torch.float64)
     ref = torch.linalg.det(A)[:, None, None] * torch.linalg.inv(A)

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 import tgo
-from tgo.banded import BandedCholesky
-from tgo.metric import metric_band
+from tgo.linalg.banded import BandedCholesky
+from tgo.optim.metric import metric_band
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 
@@ -35,7 +35,7 @@ def test_banded_solve_on_cuda_equals_cpu():
 
 @pytest.mark.parametrize("gradient,trials", [("functional", 1), ("exact", 1), ("exact", 3)])
 def test_planar_plan_on_cuda_equals_cpu(gradient, trials):
-    from tgo.avoidance import AvoidanceSet
+    from tgo.tuning.avoidance import AvoidanceSet
 
     data = AvoidanceSet.load(tgo.data_path("planar_avoidance.npz"))
     robot = tgo.Robot.builtin(data.robot)
@@ -51,7 +51,7 @@ def test_planar_plan_on_cuda_equals_cpu(gradient, trials):
 
 
 def test_panda_batched_plan_on_cuda_float32():
-    from tgo.experiments.bench import panda_problems
+    from tgo.experiments.bench.suite import panda_problems
 
     robot = tgo.Robot.builtin("panda")
     init, scene = panda_problems(robot, 32, 32, 20, dtype=torch.float32, device="cuda")
@@ -66,7 +66,7 @@ def test_compiled_evaluation_on_cuda_equals_eager_across_replays():
     """compile: true on CUDA: one graph captured as a CUDA graph (mode="reduce-overhead"); its
     outputs are copies, so a result survives the next replay."""
     from common import PLANAR_WEIGHTS, obstacle_on_mean, planar_guide
-    from tgo.evaluation import compiled_evaluation
+    from tgo.optim.evaluation import compiled_evaluation
 
     robot, guide = planar_guide()
     scene = obstacle_on_mean(guide, 0.5).to(device="cuda")

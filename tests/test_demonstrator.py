@@ -18,7 +18,7 @@ import torch
 import yaml
 
 import tgo
-from tgo.avoidance import AvoidanceSet
+from tgo.tuning.avoidance import AvoidanceSet
 from tgo.experiments import demonstrator as demonstrator_module
 from tgo.experiments.demonstrator import ArmModel, Demonstrator, interpolate, sphere_distance
 
@@ -27,8 +27,8 @@ from common import SEED, generator
 ROOT = Path(__file__).resolve().parents[1]
 PANDA_DIR = Path(tgo.data_path("panda_tuning"))
 PLANAR_SET = Path(tgo.data_path("planar_avoidance_independent.npz"))
-FORBIDDEN = ("tgo.planner", "tgo.costs", "tgo.cost_term", "tgo.scene", "tgo.signed_distance", "tgo.clearance",
-             "tgo.kinematics", "tgo.kinematic_state", "tgo.steps", "tgo.banded")
+FORBIDDEN = ("tgo.optim.planner", "tgo.optim.costs", "tgo.optim.cost_term", "tgo.scene.scene", "tgo.scene.signed_distance", "tgo.scene.clearance",
+             "tgo.robot.kinematic_tree", "tgo.robot.kinematic_state", "tgo.optim.iterations", "tgo.linalg.banded")
 
 
 @pytest.fixture(scope="module")
@@ -144,9 +144,9 @@ def test_module_imports_no_tgo_planner_code():
 
 def test_import_checker_sees_relative_imports(tmp_path):
     src = tmp_path / "m.py"
-    src.write_text("from ..planner import Planner\nfrom .. import scene\nimport tgo.costs\n")
+    src.write_text("from ..planner import Planner\nfrom .. import scene\nimport tgo.optim.costs\n")
     modules = _imported_modules(src, "tgo.experiments")
-    assert {"tgo.planner", "tgo.scene", "tgo.costs"} <= modules
+    assert {"tgo.optim.planner", "tgo.scene.scene", "tgo.optim.costs"} <= modules
 
 
 # ---------------------------------------------------------------------------- shipped data

@@ -1,4 +1,4 @@
-"""Tests for tgo.demos.Demonstrations: validation, DTW alignment, resampling, npz I/O."""
+"""Tests for tgo.demos.demonstrations.Demonstrations: validation, DTW alignment, resampling, npz I/O."""
 
 import json
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from tgo.demos import Demonstrations
+from tgo.demos.demonstrations import Demonstrations
 
 
 def smooth_q(t: np.ndarray) -> np.ndarray:
@@ -307,7 +307,7 @@ def test_dtw_c_path_equals_the_python_path():
     pytest.importorskip("dtaidistance.dtw_cc")
     from dtaidistance import dtw_ndim
 
-    from tgo.demos import _warping_path
+    from tgo.demos.demonstrations import _warping_path
 
     rng = np.random.default_rng(3)
     for D in (1, 2, 7):

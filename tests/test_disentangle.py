@@ -18,14 +18,14 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
 from omegaconf.errors import ConfigAttributeError, ValidationError
 
 import tgo
-from tgo.experiments.disentangle import DemonstrationModel, fit_model, run
-from tgo.experiments.disentangle_demos import (CAN_HEIGHT, DEMO_HOME, LOOP_CLEARANCE, LOOP_RADIUS, demo_task_path, load_demos,
+from tgo.experiments.disentangle.experiment import DemonstrationModel, fit_model, run
+from tgo.experiments.disentangle.demos import (CAN_HEIGHT, DEMO_HOME, LOOP_CLEARANCE, LOOP_RADIUS, demo_task_path, load_demos,
                                                make_demos, track_poses)
-from tgo.experiments.disentangle_scenes import build_scene, estimate_can_position, load_scene_files
+from tgo.experiments.disentangle.scenes import build_scene, estimate_can_position, load_scene_files
 from tgo.experiments.metrics import phase_masks, winding_turns
-from tgo.experiments.disentangle_config import register
-from tgo.blueprint import read_blueprint
-from tgo.recording import read_recording
+from tgo.experiments.disentangle.config import register
+from tgo.viz.blueprint import read_blueprint
+from tgo.viz.recording import read_recording
 from config_errors import assert_composition_fails
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -159,7 +159,7 @@ def test_shipped_scenes(panda, model):
         d, _ = sd.scene.signed_distance(torch.as_tensor(np.concatenate([can, obs]))[None])
         assert (d <= 0).all()  # the sphere sets cover the clouds
         g = DemonstrationModel(model.demos, model.dist, model.dist.condition(torch.tensor([list(cfg.panda_scene.can)], dtype=torch.float64)), model.loop)
-        free, clearance = tgo.collision_check(panda, sd.scene, g.cond.mean_q)
+        free, clearance = tgo.scene.collision_check(panda, sd.scene, g.cond.mean_q)
         assert not bool(free) and float(clearance) < -0.02  # the prediction collides: avoiding is needed
         ends = g.cond.mean_q[0, [0, -1]]
         assert float(tgo.configuration_clearance(panda, sd.scene, ends[None]).min()) > 0.03  # but start and goal are free

@@ -1,4 +1,4 @@
-"""Tests for tgo.distribution: locally weighted conditional Gaussians of demonstrations (eqs. 3-9).
+"""Tests for tgo.demos.distribution: locally weighted conditional Gaussians of demonstrations (eqs. 3-9).
 
 Golden values are computed with numpy (np.cov, explicit Gaussian conditioning, a numpy FK)
 independently of the code under test. The robot is a small fake planar arm with analytic FK.
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from tgo.demos import Demonstrations
-from tgo.distribution import FLOOR_METHODS, ConditionalDistribution, TrajectoryDistribution
+from tgo.demos.demonstrations import Demonstrations
+from tgo.demos.distribution import FLOOR_METHODS, ConditionalDistribution, TrajectoryDistribution
 
 LINKS = (1.0, 0.8, 0.6)
 # body spheres: (link index, fraction along the link)

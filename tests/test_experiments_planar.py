@@ -14,8 +14,8 @@ from omegaconf.errors import ConfigAttributeError, ValidationError
 
 from tgo.experiments.config import register
 from tgo.experiments.planar import run
-from tgo.blueprint import read_blueprint
-from tgo.recording import read_recording
+from tgo.viz.blueprint import read_blueprint
+from tgo.viz.recording import read_recording
 from config_errors import assert_composition_fails
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -130,7 +130,7 @@ def test_every_planner_setting_is_reachable_from_the_hydra_blocks():
     import dataclasses
 
     from tgo.experiments.config import ChompParams, OptimizerConfig, TgoParams
-    from tgo.planner_config import PlannerConfig
+    from tgo.optim.planner_config import PlannerConfig
 
     hydra_fields = {f.name for c in (OptimizerConfig, TgoParams) for f in dataclasses.fields(c)}
     hydra_fields |= {"method", "weights", "chomp_margin"}  # planner group, weights group, chomp.margin

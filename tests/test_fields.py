@@ -1,4 +1,4 @@
-"""Checked config fields (tgo.fields): one check per field, shared by PlannerConfig and the Hydra schemas."""
+"""Checked config fields (tgo.core.checked_fields): one check per field, shared by PlannerConfig and the Hydra schemas."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 
 import tgo
-from tgo.fields import check_fields, count, field_type, flag, number
+from tgo.core.checked_fields import check_fields, count, field_type, flag, number
 
 
 @dataclasses.dataclass(frozen=True)

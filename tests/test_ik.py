@@ -1,4 +1,4 @@
-"""Batched damped-least-squares IK (:mod:`tgo.ik`), checked against planar3's closed-form kinematics."""
+"""Batched damped-least-squares IK (:mod:`tgo.robot.ik`), checked against planar3's closed-form kinematics."""
 
 import math
 
@@ -6,7 +6,7 @@ import pytest
 import torch
 
 import tgo
-from tgo.ik import inverse_kinematics
+from tgo.robot.ik import inverse_kinematics
 
 from common import generator
 

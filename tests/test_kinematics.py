@@ -1,4 +1,4 @@
-"""tgo.kinematics.KinematicTree: the frames of pytorch-kinematics, in float64.
+"""tgo.robot.kinematic_tree.KinematicTree: the frames of pytorch-kinematics, in float64.
 
 Checked against pytorch-kinematics (whose float32 constants limit the agreement to ~1e-7) and
 against an independent float64 reference written here (numpy, one configuration at a time).
@@ -16,7 +16,7 @@ import torch
 
 import pytorch_kinematics as pk
 import tgo
-from tgo.kinematics import KinematicTree
+from tgo.robot.kinematic_tree import KinematicTree
 
 torch.set_num_threads(1)
 
@@ -383,7 +383,7 @@ def test_mimic_joints_follow_their_leader():
     assert M.shape == (8, 5)
     assert float(M[tree.num_motions - 1].abs().sum()) > 0 and torch.equal(M[:5], torch.eye(5, dtype=torch.float64))
     # the raw Panda: its second finger mimics the first, so 8 DOFs
-    panda = KinematicTree.from_urdf(tgo.robot.panda_urdf_path().read_text())
+    panda = KinematicTree.from_urdf(tgo.robot.robot.panda_urdf_path().read_text())
     assert panda.dof == 8 and "panda_finger_joint2" not in panda.joint_names
 
 

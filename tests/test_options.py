@@ -14,7 +14,7 @@ import torch
 from scipy.ndimage import gaussian_filter1d
 
 import tgo
-from tgo.band_storage import banded_to_dense
+from tgo.linalg.band_storage import banded_to_dense
 import planar_arm
 
 N = 14  # waypoints

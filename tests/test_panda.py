@@ -12,10 +12,10 @@ import trimesh
 
 import pytorch_kinematics as pk
 import tgo
-from tgo.body_spheres import BodySpheres
-from tgo.urdf import collision_shapes, fix_joints, rpy_matrix
-from tgo.packages import find_example_robot_data
-from tgo.robot import panda_urdf_path
+from tgo.robot.body_spheres import BodySpheres
+from tgo.robot.urdf import collision_shapes, fix_joints, rpy_matrix
+from tgo.robot.packages import find_example_robot_data
+from tgo.robot.robot import panda_urdf_path
 
 ARM_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 
@@ -195,7 +195,7 @@ def test_missing_example_robot_data_fails_clearly(monkeypatch, tmp_path):
     import site
     import sysconfig
 
-    import tgo.packages as packages_mod
+    import tgo.robot.packages as packages_mod
 
     def no_dist(name):
         raise importlib.metadata.PackageNotFoundError(name)

@@ -13,7 +13,7 @@ pytest.importorskip("jaxls")
 
 import tgo
 from tgo.experiments.config import PlanarConfig, compose
-from tgo.experiments.peer import (
+from tgo.experiments.bench.peer import (
     obstacle_geometry,
     plan_planar_pyroki,
     pyroki_available,
@@ -21,8 +21,8 @@ from tgo.experiments.peer import (
     pyroki_model,
 )
 from tgo.experiments.planar import build_problems
-from tgo.metrics import smoothness
-from tgo.collision_check import collision_check
+from tgo.optim.plan_quality import smoothness
+from tgo.scene.collision_check import collision_check
 
 
 def _problem(scene):

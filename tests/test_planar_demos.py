@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 import tgo
-from tgo.metrics import phase_thirds
+from tgo.optim.plan_quality import phase_thirds
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "make_planar_demos.py"
 

@@ -5,8 +5,8 @@ import pytest
 import torch
 
 import tgo
-from tgo.banded import BandedCholesky
-from tgo.metric import metric_band, metric_weights
+from tgo.linalg.banded import BandedCholesky
+from tgo.optim.metric import metric_band, metric_weights
 import planar_arm
 from common import PLANAR_WEIGHTS, obstacle_on_mean, planar_guide
 
@@ -44,7 +44,7 @@ def early_plans(setup):
 def test_plans_are_feasible_and_converged(setup, early_plans, late_plans, which, method):
     robot, guide = setup
     res = (early_plans if which == "early" else late_plans)[method]
-    init_free, _ = tgo.collision_check(robot, obstacle_on_mean(guide, 0.25 if which == "early" else 0.8), guide.mean_q)
+    init_free, _ = tgo.scene.collision_check(robot, obstacle_on_mean(guide, 0.25 if which == "early" else 0.8), guide.mean_q)
     assert not init_free.item()  # the obstacle sits on the mean path
     assert res.collision_free.item() and res.min_clearance.item() > 0
     assert res.within_limits.item()
@@ -185,7 +185,7 @@ def test_exact_gradient_plans_equal_autograd_plans_and_functional_gradient_stall
     gradient of the cost the step acceptance measures: with the covariant step some avoidance
     problems stall (no step lowers the cost) within 20 iterations, and they are reported as
     stalled, never as converged, although their gradient in the metric is still large."""
-    from tgo.avoidance import AvoidanceSet
+    from tgo.tuning.avoidance import AvoidanceSet
 
     data = AvoidanceSet.load(tgo.data_path("planar_avoidance.npz"))
     robot = tgo.Robot.builtin(data.robot)
@@ -207,7 +207,7 @@ def test_exact_gradient_plans_equal_autograd_plans_and_functional_gradient_stall
     terms = exact.build_terms(data.scenes(), guide, init, lam)
     ev = exact.evaluate(functional.trajectory, terms, lam)
     band = exact.metric_band(guide, len(data), init.shape[1], init)
-    problem = tgo.problems.Problem(terms, BandedCholesky(band), band, lam)
+    problem = tgo.optim.problem.Problem(terms, BandedCholesky(band), band, lam)
     gm = exact._metric_gradient(problem, functional.trajectory, ev.gradient)
     assert (gm[stalled] > 100 * exact.config.gradient_tolerance * ev.total[stalled].abs()).all()
 

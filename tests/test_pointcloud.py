@@ -1,5 +1,5 @@
 """Point clouds (PLY/PCD/XYZ I/O, voxel sphere sets that cover every point) and the analytic
-obstacle primitives added to tgo.signed_distance.SDF_FUNCTIONS (oriented boxes, cylinders, large sphere sets)."""
+obstacle primitives added to tgo.scene.signed_distance.SDF_FUNCTIONS (oriented boxes, cylinders, large sphere sets)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 import torch
 
 import tgo
-from tgo.pointcloud import load_point_cloud, save_point_cloud, voxel_spheres
-from tgo.signed_distance import FAR, SDF_FUNCTIONS, _sphere_sdf
+from tgo.scene.pointcloud import load_point_cloud, save_point_cloud, voxel_spheres
+from tgo.scene.signed_distance import FAR, SDF_FUNCTIONS, _sphere_sdf
 
 
 def _cloud(seed=0, n=1500):

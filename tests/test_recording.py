@@ -1,4 +1,4 @@
-"""tgo.recording, tgo.drawing, tgo.blueprint: write .rrd files (no viewer, no network) and read them back."""
+"""tgo.viz.recording, tgo.viz.drawing, tgo.viz.blueprint: write .rrd files (no viewer, no network) and read them back."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import pytest
 import rerun as rr
 import torch
 
-from tgo.blueprint import read_blueprint
-from tgo.drawing import covariance_ellipsoids, covariance_outlines
-from tgo.recording import Recording, read_recording
+from tgo.viz.blueprint import read_blueprint
+from tgo.viz.drawing import covariance_ellipsoids, covariance_outlines
+from tgo.viz.recording import Recording, read_recording
 
 M, N, T, L = 3, 10, 4, 4
 
@@ -24,7 +24,7 @@ def _strict_no_viewer(monkeypatch):
     monkeypatch.delenv("RERUN", raising=False)
 
     def forbidden(*args, **kwargs):
-        raise AssertionError("tgo.recording must not spawn a viewer or open a connection")
+        raise AssertionError("tgo.viz.recording must not spawn a viewer or open a connection")
 
     for name in ("spawn", "connect_grpc", "serve_grpc", "serve_web", "serve_web_viewer"):
         if hasattr(rr, name):

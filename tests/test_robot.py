@@ -116,7 +116,7 @@ def test_mimic_joints_are_one_dof_with_exact_jacobians(tmp_path):
     J_fd = fd_jacobian(lambda v: robot.kinematics(v).positions, q)
     assert (J - J_fd).abs().max() <= 1e-6 and J.abs().max() > 0.1
     # the mimic joints at their followed values give the same points (fixed joints folded in)
-    fixed = tgo.urdf.fix_joints(MIMIC_URDF, {"j1": 0.4, "j2": 0.1, "j3": -0.7 * 0.4 + 0.1, "j4": 1.3 * 0.1})
+    fixed = tgo.robot.urdf.fix_joints(MIMIC_URDF, {"j1": 0.4, "j2": 0.1, "j3": -0.7 * 0.4 + 0.1, "j4": 1.3 * 0.1})
     ref = tgo.Robot(fixed, "tool", tgo.BodySpheres(("tool",), np.zeros((1, 3)), np.zeros(1)), name="fixed")
     frames = robot.link_frames(torch.tensor([0.4, 0.1, -0.3], dtype=torch.float64))
     frames_ref = ref.link_frames(torch.tensor([-0.3], dtype=torch.float64))

@@ -86,7 +86,7 @@ class Poisoned(tgo.Planner):
         if self.grad_nan and g is not None:
             g = g.clone()
             g[bad, N // 2, 0] = NAN
-        return tgo.evaluation.Evaluation(C, vals, g, H)
+        return tgo.optim.evaluation.Evaluation(C, vals, g, H)
 
 
 def max_deviation(traj: torch.Tensor, init: torch.Tensor) -> torch.Tensor:
@@ -352,7 +352,7 @@ def test_trials_after_the_taken_one_do_not_count(robot, trials):
             dev = max_deviation(traj, self.init[k])
             bad = (dev > 0) & (dev < 0.75 * first[k])
             self.poisoned += int(bad.sum())
-            return tgo.evaluation.Evaluation(torch.where(bad, torch.full_like(C, NAN), C), vals, g, H)
+            return tgo.optim.evaluation.Evaluation(torch.where(bad, torch.full_like(C, NAN), C), vals, g, H)
 
     sequential = Band(robot, config("chomp", iterations=1, step="covariant"), init[:, 0], init)
     ref = sequential.plan(init, scene, record=True)

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 import tgo
-from tgo.signed_distance import FAR
+from tgo.scene.signed_distance import FAR
 from common import generator
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tgo.recording import Recording
+from tgo.viz.recording import Recording
 
 ROOT = Path(__file__).resolve().parents[1]
 spec = importlib.util.spec_from_file_location("screenshot_recording", ROOT / "scripts" / "screenshot_recording.py")

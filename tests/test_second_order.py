@@ -9,13 +9,13 @@ import pytest
 import torch
 
 import tgo
-from tgo.banded import BlockBandedCholesky
-from tgo.band_storage import block_banded_to_dense
-from tgo.cost_term import CostTerm, TermEvaluation, TrajectoryKinematics
-from tgo.costs import local_collision_cost
-from tgo.plan_result import PlanStatus
-from tgo.metric import metric_weights
-from tgo.trajectory import upsample
+from tgo.linalg.banded import BlockBandedCholesky
+from tgo.linalg.band_storage import block_banded_to_dense
+from tgo.optim.cost_term import CostTerm, TermEvaluation, TrajectoryKinematics
+from tgo.optim.costs import local_collision_cost
+from tgo.optim.plan_result import PlanStatus
+from tgo.optim.metric import metric_weights
+from tgo.core.trajectory import upsample
 from common import PLANAR_WEIGHTS, generator, obstacle_on_mean, planar_guide, smooth_trajectory
 
 DT = torch.float64

@@ -30,7 +30,7 @@ moves the Panda's body spheres by ~3e-8 m, above the 1e-9 tolerance. :func:`pk_c
 the same parser and FK with the constants kept in float64 (checked against ``_chain64`` to
 float32 precision, and exactly for the planar arm whose constants are float32-exact).
 
-Sphere scenes keep at most ``tgo.signed_distance.EXACT_SPHERES`` spheres per problem: above that the
+Sphere scenes keep at most ``tgo.scene.signed_distance.EXACT_SPHERES`` spheres per problem: above that the
 scene searches the nearest sphere in float32 (documented ~1e-6 m ties), which a 1e-9
 comparison would flag.
 """
@@ -53,7 +53,7 @@ import pytorch_kinematics.urdf as pk_urdf
 from pytorch_kinematics.chain import Chain
 
 import tgo
-from tgo.signed_distance import EXACT_SPHERES, FAR
+from tgo.scene.signed_distance import EXACT_SPHERES, FAR
 
 pytestmark = pytest.mark.slow
 

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from tgo.trajectory import straight_line, upsample, upsample_transpose
+from tgo.core.trajectory import straight_line, upsample, upsample_transpose
 from common import generator
 
 

@@ -1,4 +1,4 @@
-"""Tests of the CMA-ES weight tuning (tgo.tuning, scripts/tune.py, the shipped avoidance set).
+"""Tests of the CMA-ES weight tuning (tgo.tuning.tuner, scripts/tune.py, the shipped avoidance set).
 
 The fast tests plan with a few iterations of the planner on the shipped avoidance set; the Fit
 and Generalisation criteria (from random weights, 5 seeds, L(θ̂) <= 1.1·L(θ*) on the training and
@@ -17,9 +17,9 @@ import torch
 import yaml
 
 import tgo
-from tgo.avoidance import AvoidanceSet, planner_config_to_dict
-from tgo.tuning import TuningConfig, tune
-from tgo.tuning_objective import Objective, trajectory_distance
+from tgo.tuning.avoidance import AvoidanceSet, planner_config_to_dict
+from tgo.tuning.tuner import TuningConfig, tune
+from tgo.tuning.objective import Objective, trajectory_distance
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST_PLANNER = dict(iterations=4, gradient="exact", subsamples=1)
@@ -135,9 +135,9 @@ def test_fixed_weight_stays_fixed_and_others_within_bounds(objective, fixed, mon
     cfg = TuningConfig(fixed=fixed, fixed_value=2.5, popsize=6, generations=3, sigma0=1.0, seed=5, widen=0)
     res = tune(objective, cfg, progress=False)
     thetas = np.concatenate(seen)
-    col = tgo.planner_config.TERM_NAMES.index(fixed)
+    col = tgo.optim.planner_config.TERM_NAMES.index(fixed)
     assert (thetas[:, col] == 2.5).all() and res.theta_best[col] == 2.5
-    for j, name in enumerate(tgo.planner_config.TERM_NAMES):
+    for j, name in enumerate(tgo.optim.planner_config.TERM_NAMES):
         if name != fixed:
             lo, hi = cfg.bounds[name]
             assert (thetas[:, j] >= lo * (1 - 1e-12)).all() and (thetas[:, j] <= hi * (1 + 1e-12)).all()
@@ -266,8 +266,8 @@ def run_script(script, args, cwd):
 
 
 def test_script_end_to_end(tmp_path):
-    from tgo.blueprint import read_blueprint
-    from tgo.recording import read_recording
+    from tgo.viz.blueprint import read_blueprint
+    from tgo.viz.recording import read_recording
 
     out = tmp_path / "run"
     args = [f"hydra.run.dir={out}", "popsize=3", "generations=2", "planner.iterations=3", "planner.gradient=exact",

@@ -1,6 +1,6 @@
-"""Tests of the tuner's search space (tgo.tuning_space), its widening past a bound, the
-sensitivity report and grid (tgo.tuning_report), and the objective's per-candidate settings
-and chunked planner calls (tgo.tuning_objective).
+"""Tests of the tuner's search space (tgo.tuning.space), its widening past a bound, the
+sensitivity report and grid (tgo.tuning.report), and the objective's per-candidate settings
+and chunked planner calls (tgo.tuning.objective).
 
 The search tests run CMA-ES on closed-form objectives whose minimiser is known, so what they
 check (the box widening, what ends on a bound, the verdicts) does not depend on the planner."""
@@ -15,12 +15,12 @@ import pytest
 import torch
 
 import tgo
-from tgo.avoidance import AvoidanceSet
-from tgo.planner_config import TERM_NAMES
-from tgo.tuning import TuningConfig, tune
-from tgo.tuning_objective import Evaluation, Objective, problems_that_fit
-from tgo.tuning_report import grid_search, sensitivity
-from tgo.tuning_space import Parameter, SearchSpace
+from tgo.tuning.avoidance import AvoidanceSet
+from tgo.optim.planner_config import TERM_NAMES
+from tgo.tuning.tuner import TuningConfig, tune
+from tgo.tuning.objective import Evaluation, Objective, problems_that_fit
+from tgo.tuning.report import grid_search, sensitivity
+from tgo.tuning.space import Parameter, SearchSpace
 
 FAST = dict(iterations=6, subsamples=1)
 
@@ -276,7 +276,7 @@ def test_a_call_that_runs_out_of_memory_is_split(planar, monkeypatch):
 
 def test_problems_that_fit_follow_the_free_memory(planar, monkeypatch):
     data, robot, obj = planar
-    import tgo.tuning_objective as module
+    import tgo.tuning.objective as module
 
     monkeypatch.setattr(module, "_free_memory", lambda device: 4 << 30)
     n = problems_that_fit(robot, 40, 2, obj.scenes)

@@ -13,7 +13,7 @@ import torch
 
 import tgo
 from tgo import cli
-from tgo.packages import find_example_robot_data
+from tgo.robot.packages import find_example_robot_data
 
 DATA = tgo.data_path("ur5_example")
 

@@ -18,9 +18,9 @@ import torch
 
 import tgo
 from tgo import cli
-from tgo.packages import find_example_robot_data, package_roots
-from tgo.primitive_covers import MESH_MAX_VOXELS, mesh_spheres
-from tgo.urdf import planning_urdf
+from tgo.robot.packages import find_example_robot_data, package_roots
+from tgo.robot.primitive_covers import MESH_MAX_VOXELS, mesh_spheres
+from tgo.robot.urdf import planning_urdf
 
 CORPUS = Path(__file__).parent / "corpus"
 ROBOTS = find_example_robot_data() / "robots"

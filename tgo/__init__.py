@@ -13,21 +13,21 @@ Example::
 from importlib import resources as _resources
 from pathlib import Path as _Path
 
-from .clearance import configuration_clearance
-from .cost_term import CostTerm, TermEvaluation
-from .costs import DemonstrationCost, ManipulabilityCost, ObstacleCost, SmoothnessCost
-from .demos import Demonstrations
-from .distribution import ConditionalDistribution, TrajectoryDistribution
-from .planner_config import CostScale, GradientSource, Method, PlannerConfig, Step, Weights
-from .plan_result import PlanResult, PlanStatus
-from .planner import Planner
-from .collision_check import collision_check
-from .ik import IKResult, inverse_kinematics
-from .multistart import MultiStartResult, plan_multistart
-from .body_spheres import BodySpheres
-from .robot import Robot
-from .scene import Scene
-from .spheres import SphereFit, SphereFitConfig, fit_urdf
+from tgo.scene.clearance import configuration_clearance
+from tgo.optim.cost_term import CostTerm, TermEvaluation
+from tgo.optim.costs import DemonstrationCost, ManipulabilityCost, ObstacleCost, SmoothnessCost
+from tgo.demos.demonstrations import Demonstrations
+from tgo.demos.distribution import ConditionalDistribution, TrajectoryDistribution
+from tgo.optim.planner_config import CostScale, GradientSource, Method, PlannerConfig, Step, Weights
+from tgo.optim.plan_result import PlanResult, PlanStatus
+from tgo.optim.planner import Planner
+from tgo.scene.collision_check import collision_check
+from tgo.robot.ik import IKResult, inverse_kinematics
+from tgo.optim.multistart import MultiStartResult, plan_multistart
+from tgo.robot.body_spheres import BodySpheres
+from tgo.robot.robot import Robot
+from tgo.scene.scene import Scene
+from tgo.robot.sphere_fit import SphereFit, SphereFitConfig, fit_urdf
 
 __version__ = "0.1.0"
 

@@ -4,7 +4,7 @@ kind: end
 can: [0.49, -0.04, 0.02]
 can_cloud: end_can.ply
 obstacle_cloud: end_obstacles.ply
-layout:                           # tgo.experiments.disentangle_clouds.scene_obstacles('end', ...)
+layout:                           # tgo.experiments.disentangle.clouds.scene_obstacles('end', ...)
   phases: [0.84, 0.90]            # motion phases of the bottle and the box
   depth: [0.0, 0.0]               # they touch the predicted TCP path (the hand is 5 cm wide around it)
   above: 0.0                      # their tops are level with the predicted path

@@ -4,7 +4,7 @@ kind: mid
 can: [0.50, 0.02, 0.015]          # context s: centre of the can's base (m)
 can_cloud: mid_can.ply            # in tgo/data/panda_scenes (or a path)
 obstacle_cloud: mid_obstacles.ply
-layout:                           # tgo.experiments.disentangle_clouds.scene_obstacles('mid', ...)
+layout:                           # tgo.experiments.disentangle.clouds.scene_obstacles('mid', ...)
   loop_fraction: 0.5              # where the loop is cut: half-way round
   depth: 0.02                     # the box reaches 2 cm inside the predicted loop radius
   top: 0.01                       # its top is 1 cm above the predicted loop plane

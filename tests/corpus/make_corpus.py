@@ -39,7 +39,7 @@ def plain_and_bags(demos: list[np.ndarray]) -> None:
     """Plain-array .npz files and ROS bags (written with rosbags' own writers)."""
     import tempfile
 
-    from tgo.bags import write_joint_states
+    from tgo.demos.bags import write_joint_states
 
     q = np.stack(demos)  # (3, 20, 3)
     bad = q.copy()

@@ -23,10 +23,10 @@ from __future__ import annotations
 import sys
 from typing import Sequence
 
-from .arguments import build_parser
-from .codes import EXIT_COLLISION, EXIT_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_OK
-from .outputs import OUTPUT_FILES
-from .settings import NORMALIZED_WEIGHTS, planner_config
+from tgo.cli.arguments import build_parser
+from tgo.cli.codes import EXIT_COLLISION, EXIT_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_OK
+from tgo.cli.outputs import OUTPUT_FILES
+from tgo.cli.settings import NORMALIZED_WEIGHTS, planner_config
 
 __all__ = ["main", "build_parser", "planner_config", "NORMALIZED_WEIGHTS", "OUTPUT_FILES", "EXIT_OK", "EXIT_COLLISION",
            "EXIT_INPUT"]
@@ -39,7 +39,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version and argparse errors
         return int(exc.code or 0)
-    from ..inputs import InputError
+    from tgo.inputs import InputError
 
     try:
         return args.func(args)

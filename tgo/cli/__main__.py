@@ -2,6 +2,6 @@
 
 import sys
 
-from . import main
+from tgo.cli import main
 
 sys.exit(main())

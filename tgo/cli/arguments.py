@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from .codes import EXIT_INPUT
+from tgo.cli.codes import EXIT_INPUT
 
 
 class _Parser(argparse.ArgumentParser):
@@ -120,12 +120,12 @@ def _output_group(p, what: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .. import __version__
+    from tgo import __version__
 
-    from .info import cmd_info
-    from .plan import cmd_plan
-    from .spheres import cmd_spheres
-    from .tune import cmd_tune
+    from tgo.cli.info import cmd_info
+    from tgo.cli.plan import cmd_plan
+    from tgo.cli.spheres import cmd_spheres
+    from tgo.cli.tune import cmd_tune
 
     parser = _Parser(prog="tgo", description="Demonstration-guided trajectory optimization (Osa et al., RA-L 2017).")
     parser.add_argument("--version", action="version", version=f"tgo {__version__}")
@@ -235,7 +235,7 @@ def _positive_int(text: str) -> int:
 
 
 def _sphere_arguments(group) -> None:
-    from ..spheres import DEFAULT_SPHERE_BUDGET
+    from tgo.robot.sphere_fit import DEFAULT_SPHERE_BUDGET
 
     group.add_argument("--sphere-budget", type=_positive_int, metavar="N",
                        help=f"URDF: at most N body spheres fitted to the collision meshes, shared among the links "

@@ -14,21 +14,21 @@ from typing import Sequence
 
 import numpy as np
 
-from .codes import EXIT_OK
+from tgo.cli.codes import EXIT_OK
 
 
 def cmd_info(args) -> int:
-    from ..inputs import InputError
+    from tgo.inputs import InputError
 
-    from ..inputs import npz_array_name
+    from tgo.inputs import npz_array_name
 
     path, array = npz_array_name(Path(args.file))
     if not path.is_file() and not (path / "metadata.yaml").is_file():
         raise InputError(f"{path}: file not found")
     suffix = path.suffix.lower()
-    from ..pointcloud import POINT_CLOUD_SUFFIXES
+    from tgo.scene.pointcloud import POINT_CLOUD_SUFFIXES
 
-    from ..bags import bag_info, is_bag
+    from tgo.demos.bags import bag_info, is_bag
 
     if is_bag(path):
         try:
@@ -68,8 +68,8 @@ def print_summary(summary: dict, indent: str = "") -> None:
 
 
 def _read_npz_safely(path: Path) -> dict:
-    from ..demos import read_npz
-    from ..inputs import InputError
+    from tgo.demos.demonstrations import read_npz
+    from tgo.inputs import InputError
 
     try:
         return read_npz(path, "npz")
@@ -78,8 +78,8 @@ def _read_npz_safely(path: Path) -> dict:
 
 
 def _info_npz(path: Path, array: str | None = None) -> dict:
-    from ..demos import Demonstrations
-    from ..inputs import InputError
+    from tgo.demos.demonstrations import Demonstrations
+    from tgo.inputs import InputError
 
     data = _read_npz_safely(path)
     if array is not None:
@@ -110,7 +110,7 @@ def _info_npz(path: Path, array: str | None = None) -> dict:
 
 
 def _info_plain_npz(path: Path, data: dict, array: str | None) -> dict:
-    from ..inputs import plain_npz_demonstrations
+    from tgo.inputs import plain_npz_demonstrations
 
     d, read_as = plain_npz_demonstrations(path, data, array)
     return {"file": str(path), "kind": "demonstrations (plain arrays)", "read_as": read_as, "count": d.num_demos,
@@ -119,8 +119,8 @@ def _info_plain_npz(path: Path, data: dict, array: str | None) -> dict:
 
 
 def _info_rrd(path: Path) -> dict:
-    from ..inputs import InputError
-    from ..recording import read_recording
+    from tgo.inputs import InputError
+    from tgo.viz.recording import read_recording
 
     try:
         info = read_recording(path)
@@ -132,8 +132,8 @@ def _info_rrd(path: Path) -> dict:
 def _info_yaml(path: Path) -> dict:
     import torch
 
-    from ..inputs import InputError, read_yaml
-    from ..inputs.obstacles import load_primitives
+    from tgo.inputs import InputError, read_yaml
+    from tgo.inputs.obstacles import load_primitives
 
     data = read_yaml(path, "yaml")
     if isinstance(data, dict) and any(k in data for k in ("spheres", "boxes", "cylinders", "cuboid", "cylinder")):
@@ -144,7 +144,7 @@ def _info_yaml(path: Path) -> dict:
                 P = len(items[0]["center"])
                 break
         parts, labels, scale = load_primitives(path, P, None)
-        from ..scene import Scene
+        from tgo.scene.scene import Scene
 
         scene = Scene.merge(parts)
         centres = torch.cat([p["centers"][0] for p in scene.primitives.values() if p["centers"].numel()], 0)
@@ -159,9 +159,9 @@ def _info_yaml(path: Path) -> dict:
 def _info_urdf(path: Path, package_dirs: Sequence[str] = (), fit: bool = True) -> dict:
     """The robot's kinematics and collision geometry, and the body spheres fitted to its meshes
     and boxes with their coverage and overshoot figures (``fit``)."""
-    from ..inputs import InputError, load_robot
-    from ..urdf import collision_shapes
-    from ..packages import resolve_mesh
+    from tgo.inputs import InputError, load_robot
+    from tgo.robot.urdf import collision_shapes
+    from tgo.robot.packages import resolve_mesh
 
     robot = load_robot(path, body_spheres="none", package_dirs=package_dirs)
     shapes = collision_shapes(robot.urdf)
@@ -195,7 +195,7 @@ def _info_urdf(path: Path, package_dirs: Sequence[str] = (), fit: bool = True) -
     if notes:
         out["notes"] = notes
     if fit and any(sh.kind in ("mesh", "box") for sh in shapes):  # the body spheres tgo plan would fit
-        from ..spheres import fit_urdf
+        from tgo.robot.sphere_fit import fit_urdf
 
         try:
             out["sphere_fit"] = fit_urdf(robot.urdf, base_dir=path.parent, package_dirs=list(package_dirs)).summary()
@@ -213,7 +213,7 @@ def _looks_like_demo_csv(path: Path) -> bool:
 
 
 def _info_csv(path: Path) -> dict:
-    from ..inputs import InputError
+    from tgo.inputs import InputError
 
     lines = [l for l in path.read_text().splitlines() if l.strip() and not l.lstrip().startswith("#")]
     header = [h.strip() for h in lines[0].split(",")]
@@ -229,8 +229,8 @@ def _info_csv(path: Path) -> dict:
 
 
 def _info_cloud(path: Path) -> dict:
-    from ..inputs import InputError, millimetre_warning
-    from ..pointcloud import load_point_cloud, voxel_spheres
+    from tgo.inputs import InputError, millimetre_warning
+    from tgo.scene.pointcloud import load_point_cloud, voxel_spheres
 
     try:
         pts = load_point_cloud(path)

@@ -47,7 +47,7 @@ def on_cpu(result):
 def plan_metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings, plan_s, total_s, duration) -> dict:
     import torch
 
-    from ..metrics import smoothness
+    from tgo.optim.plan_quality import smoothness
 
     traj = result.trajectory
     ee, _ = robot.end_effector(traj[0])
@@ -87,8 +87,8 @@ def plan_metrics(args, robot, demos, context, obstacles, cfg, result, cond, warn
 
 
 def write_outputs(folder: Path, robot, demos, aligned, cond, obstacles, result, metrics, duration) -> None:
-    from ..drawing import COLORS
-    from ..recording import Recording
+    from tgo.viz.drawing import COLORS
+    from tgo.viz.recording import Recording
 
     q = result.trajectory[0].numpy()
     N = q.shape[0]

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .codes import EXIT_COLLISION, EXIT_OK
-from .outputs import OUTPUT_FILES, on_cpu, plan_metrics, seed_report, write_outputs
-from .settings import output_folder, robot_from_args, planner_config, set_threads, torch_device
+from tgo.cli.codes import EXIT_COLLISION, EXIT_OK
+from tgo.cli.outputs import OUTPUT_FILES, on_cpu, plan_metrics, seed_report, write_outputs
+from tgo.cli.settings import output_folder, robot_from_args, planner_config, set_threads, torch_device
 
 
 def _log(args, message: str) -> None:
@@ -28,9 +28,9 @@ def _log(args, message: str) -> None:
 
 def _endpoints(mean_q, robot, start, goal):
     """The conditional mean (1, N, D) shifted onto the given start and goal (either may be None),
-    the offsets blended linearly in time (:func:`tgo.multistart.demo_base`)."""
-    from ..inputs import InputError
-    from ..multistart import demo_base
+    the offsets blended linearly in time (:func:`tgo.optim.multistart.demo_base`)."""
+    from tgo.inputs import InputError
+    from tgo.optim.multistart import demo_base
 
     ends = mean_q.clone()
     for name, value, row in (("start", start, 0), ("goal", goal, -1)):
@@ -44,11 +44,11 @@ def _endpoints(mean_q, robot, start, goal):
 def cmd_plan(args) -> int:
     import torch
 
-    from .. import inputs
-    from ..distribution import TrajectoryDistribution
-    from ..inputs import InputError
-    from ..multistart import plan_multistart
-    from ..planner import Planner
+    from tgo import inputs
+    from tgo.demos.distribution import TrajectoryDistribution
+    from tgo.inputs import InputError
+    from tgo.optim.multistart import plan_multistart
+    from tgo.optim.planner import Planner
 
     t0 = time.perf_counter()
     warnings: list[str] = []

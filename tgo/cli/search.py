@@ -31,9 +31,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from ..inputs import InputError, read_yaml
-from ..planner_config import TERM_NAMES, Method, PlannerConfig
-from ..tuning import TuningConfig
+from tgo.inputs import InputError, read_yaml
+from tgo.optim.planner_config import TERM_NAMES, Method, PlannerConfig
+from tgo.tuning.tuner import TuningConfig
 
 __all__ = ["default_search", "search_config"]
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from ..planner_config import PlannerConfig
+    from tgo.optim.planner_config import PlannerConfig
 
 # the weights of `tgo plan` where neither --config nor --weights sets them (with cost_scale:
 # normalized, its default): a plan as smooth as the demonstrations' mean, one standard deviation
@@ -23,8 +23,8 @@ def planner_config(args) -> "PlannerConfig":
     """PlannerConfig from ``--config`` (a YAML mapping of PlannerConfig fields; nothing is
     evaluated) and the command-line flags, which take precedence. PlannerConfig checks every key
     and value itself; what it refuses is reported as an InputError."""
-    from ..inputs import InputError, read_yaml
-    from ..planner_config import PlannerConfig, Weights
+    from tgo.inputs import InputError, read_yaml
+    from tgo.optim.planner_config import PlannerConfig, Weights
 
     values: dict = {}
     if args.config:
@@ -62,7 +62,7 @@ def planner_config(args) -> "PlannerConfig":
 
 def default_planner_config() -> "PlannerConfig":
     """What ``tgo plan`` plans with when neither ``--config`` nor a planner flag is given."""
-    from ..planner_config import PlannerConfig, Weights
+    from tgo.optim.planner_config import PlannerConfig, Weights
 
     return PlannerConfig(cost_scale="normalized", weights=Weights(**NORMALIZED_WEIGHTS))
 
@@ -71,7 +71,7 @@ def set_threads(n: int) -> None:
     """``--threads``: torch's intra-op threads (0 keeps torch's own choice)."""
     import torch
 
-    from ..inputs import InputError
+    from tgo.inputs import InputError
 
     if n < 0:
         raise InputError(f"--threads: expected an integer >= 0, got {n}")
@@ -82,7 +82,7 @@ def set_threads(n: int) -> None:
 def torch_device(name: str):
     import torch
 
-    from ..inputs import InputError
+    from tgo.inputs import InputError
 
     try:
         device = torch.device(name)
@@ -102,7 +102,7 @@ def output_folder(name) -> Path:
     """``--out``: the folder, checked to be a folder (or not yet there) and writable, before any work."""
     import os
 
-    from ..inputs import InputError
+    from tgo.inputs import InputError
 
     out = Path(name)
     if out.exists() and not out.is_dir():
@@ -116,8 +116,8 @@ def output_folder(name) -> Path:
 def robot_from_args(args):
     """The robot of the robot flags (``--robot``, ``--ee-link``, body spheres, fixed joints and
     limits), with joint limits required."""
-    from .. import inputs
-    from .arguments import sphere_options
+    from tgo import inputs
+    from tgo.cli.arguments import sphere_options
 
     robot = inputs.load_robot(args.robot, args.ee_link, args.body_spheres, dict(args.fixed_joint) or None, args.task_axes,
                               args.package_path, dict(args.joint_limit) or None, sphere_options(args))

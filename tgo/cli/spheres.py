@@ -10,17 +10,17 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .arguments import sphere_options
-from .codes import EXIT_OK
-from .info import print_summary
+from tgo.cli.arguments import sphere_options
+from tgo.cli.codes import EXIT_OK
+from tgo.cli.info import print_summary
 
 
 def cmd_spheres(args) -> int:
     import torch
 
-    from .. import inputs
-    from ..link_geometry import link_geometry
-    from ..spheres import record_fit
+    from tgo import inputs
+    from tgo.robot.link_geometry import link_geometry
+    from tgo.robot.sphere_fit import record_fit
 
     robot = inputs.load_robot(args.urdf, None, "auto", dict(args.fixed_joint) or None, None, args.package_path,
                               None, sphere_options(args))

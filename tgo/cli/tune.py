@@ -2,7 +2,7 @@
 
 It takes ``tgo plan``'s robot, guide demonstrations and planner flags, and a listing of avoiding
 demonstrations with their scenes (:func:`tgo.inputs.load_avoiding`), checks all of them before
-anything is written, tunes by CMA-ES on the training demonstrations (:func:`tgo.tuning.tune`),
+anything is written, tunes by CMA-ES on the training demonstrations (:func:`tgo.tuning.tuner.tune`),
 and evaluates the result, and ``tgo plan``'s default, on the held-out ones (or by k-fold
 cross-validation when the listing gives no split). Into ``--out`` it writes ``tuned.yaml``
 (what ``tgo plan --config`` reads), ``metrics.json``, ``plans.npz`` (every demonstration with
@@ -30,8 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .codes import EXIT_OK
-from .settings import output_folder, robot_from_args, default_planner_config, planner_config, set_threads, torch_device
+from tgo.cli.codes import EXIT_OK
+from tgo.cli.settings import output_folder, robot_from_args, default_planner_config, planner_config, set_threads, torch_device
 
 OUTPUT_FILES = ("tuned.yaml", "metrics.json", "plans.npz", "convergence.png", "tuning.rrd")
 
@@ -42,7 +42,7 @@ def _log(args, message: str) -> None:
 
 
 def _check_flags(args) -> None:
-    from ..inputs import InputError
+    from tgo.inputs import InputError
 
     for name in ("popsize", "generations", "seed", "max_problems"):
         v = getattr(args, name)
@@ -73,7 +73,7 @@ def _folds(n: int, k: int) -> list[list[int]]:
 
 
 def _tuned_config(base, values: dict):
-    from ..planner_config import TERM_NAMES, Weights
+    from tgo.optim.planner_config import TERM_NAMES, Weights
 
     weights = Weights(**{n: float(values[n]) for n in TERM_NAMES})
     return dataclasses.replace(base, weights=weights, **{k: float(v) for k, v in values.items() if k not in TERM_NAMES})
@@ -82,16 +82,16 @@ def _tuned_config(base, values: dict):
 def cmd_tune(args) -> int:
     import torch
 
-    from .. import inputs
-    from ..distribution import TrajectoryDistribution
-    from ..inputs import InputError
-    from ..inputs.avoiding import DEFAULT_PENETRATION_TOLERANCE
-    from ..tuning import tune
-    from ..tuning_objective import Objective
-    from ..tuning_report import grid_search, report_lines, sensitivity
-    from ..tuning_checkpoint import CHECKPOINT_VERSION
-    from ..tuning_space import SearchSpace
-    from .search import search_config
+    from tgo import inputs
+    from tgo.demos.distribution import TrajectoryDistribution
+    from tgo.inputs import InputError
+    from tgo.inputs.avoiding import DEFAULT_PENETRATION_TOLERANCE
+    from tgo.tuning.tuner import tune
+    from tgo.tuning.objective import Objective
+    from tgo.tuning.report import grid_search, report_lines, sensitivity
+    from tgo.tuning.checkpoint import CHECKPOINT_VERSION
+    from tgo.tuning.space import SearchSpace
+    from tgo.cli.search import search_config
 
     t0 = time.perf_counter()
     _check_flags(args)
@@ -282,7 +282,7 @@ def cmd_tune(args) -> int:
 
 
 def _figure(path: Path, result, metrics: dict) -> None:
-    from ..figures import plot_convergence
+    from tgo.viz.figures import plot_convergence
 
     ref = {"default (train)": metrics["train_L_default"]}
     plot_convergence(path, {"best of generation": np.array(result.L_history), "best so far": np.array(result.best_so_far)},
@@ -292,8 +292,8 @@ def _figure(path: Path, result, metrics: dict) -> None:
 def _recording(path: Path, robot, avoiding, full, ev_tuned, ev_default, result) -> None:
     import torch
 
-    from ..drawing import COLORS
-    from ..recording import Recording
+    from tgo.viz.drawing import COLORS
+    from tgo.viz.recording import Recording
 
     def ee(q):
         return robot.end_effector(torch.as_tensor(q).cpu())[0]

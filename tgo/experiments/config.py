@@ -18,8 +18,8 @@ import enum
 from pathlib import Path
 from typing import Optional
 
-from ..fields import check_fields, field_type
-from ..planner_config import CostScale, GradientSource, Method, PlannerConfig, Spread, Step, Weights
+from tgo.core.checked_fields import check_fields, field_type
+from tgo.optim.planner_config import CostScale, GradientSource, Method, PlannerConfig, Spread, Step, Weights
 
 __all__ = [
     "PlannerName",
@@ -49,7 +49,7 @@ __all__ = [
 
 def name_enum(name: str, values, module: str) -> type[enum.Enum]:
     """An Enum whose members are named by their values (Hydra reads a YAML string as a member's
-    name): ``values`` are strings or the members of a :mod:`tgo.planner_config` mode Enum.
+    name): ``values`` are strings or the members of a :mod:`tgo.optim.planner_config` mode Enum.
     ``module`` is the defining module's ``__name__`` (enums are pickled by reference)."""
     names = [v.value if isinstance(v, enum.Enum) else str(v) for v in values]
     return enum.Enum(name, [(v, v) for v in names], module=module, qualname=name)

@@ -8,7 +8,7 @@ nothing is downloaded). For every configured shape, :func:`run`
 1. scales the 7 drawn paths together into the planar arm's workspace (their common bounding box,
    aspect kept, longer side ``workspace_size`` m, centred on ``workspace_center``), ``samples``
    points per demonstration;
-2. turns them into joint-space demonstrations with :func:`tgo.ik.inverse_kinematics`;
+2. turns them into joint-space demonstrations with :func:`tgo.robot.ik.inverse_kinematics`;
 3. fits the demonstration distribution as the planar experiment does (DTW, smoothing, waypoints);
 4. puts a circular obstacle on the demonstrations' mean path (``scene`` block: a seeded phase
    per shape, redrawn until the start and goal poses clear it; a shape where no phase does is
@@ -36,15 +36,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .. import figures
-from ..demos import Demonstrations
-from ..ik import inverse_kinematics
-from ..planner import Planner
-from ..robot import Robot
-from .config import planner_config
-from .metrics import plan_metrics, progress_line
-from .planar import fit_guide, make_scenes
-from .runner import finish, plan_each, prepare_run
+from tgo.viz import figures
+from tgo.demos.demonstrations import Demonstrations
+from tgo.robot.ik import inverse_kinematics
+from tgo.optim.planner import Planner
+from tgo.robot.robot import Robot
+from tgo.experiments.config import planner_config
+from tgo.experiments.metrics import plan_metrics, progress_line
+from tgo.experiments.planar import fit_guide, make_scenes
+from tgo.experiments.runner import finish, plan_each, prepare_run
 
 __all__ = ["LASA_LICENSE", "lasa_shape", "lasa_shapes", "to_workspace", "joint_demonstrations", "run"]
 

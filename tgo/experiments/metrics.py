@@ -18,15 +18,15 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..metrics import deviation_profile, phase_thirds, smoothness, third_ratio
-from ..plan_result import PlanResult
-from ..collision_check import collision_check
-from ..robot import Robot
-from ..scene import Scene
-from ..trajectory import upsample
+from tgo.optim.plan_quality import deviation_profile, phase_thirds, smoothness, third_ratio
+from tgo.optim.plan_result import PlanResult
+from tgo.scene.collision_check import collision_check
+from tgo.robot.robot import Robot
+from tgo.scene.scene import Scene
+from tgo.core.trajectory import upsample
 
 if TYPE_CHECKING:
-    from .disentangle import DemonstrationModel
+    from tgo.experiments.disentangle.experiment import DemonstrationModel
 
 __all__ = [
     "plan_metrics",

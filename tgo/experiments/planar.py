@@ -23,17 +23,17 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .. import figures
-from ..clearance import configuration_clearance
-from ..demos import Demonstrations
-from ..distribution import TrajectoryDistribution
-from ..planner import Planner
-from ..robot import Robot
-from ..scene import Scene
-from . import runner
-from .config import planner_config
-from .metrics import plan_metrics, planar_summary, progress_line
-from .runner import OTHER, ee_path, enum_value, to_numpy
+from tgo.viz import figures
+from tgo.scene.clearance import configuration_clearance
+from tgo.demos.demonstrations import Demonstrations
+from tgo.demos.distribution import TrajectoryDistribution
+from tgo.optim.planner import Planner
+from tgo.robot.robot import Robot
+from tgo.scene.scene import Scene
+from tgo.experiments import runner
+from tgo.experiments.config import planner_config
+from tgo.experiments.metrics import plan_metrics, planar_summary, progress_line
+from tgo.experiments.runner import OTHER, ee_path, enum_value, to_numpy
 
 __all__ = ["run", "make_scenes", "load_guide", "fit_guide", "build_problems"]
 
@@ -42,7 +42,7 @@ MAX_DRAWS = 200  # random obstacle draws per placed scene before make_scenes giv
 
 def load_guide(cfg, robot: Robot, dtype, device):
     """Demonstrations -> DTW alignment -> N waypoints -> unconditioned distribution."""
-    from .. import data_path
+    from tgo import data_path
 
     path = cfg.demos or data_path("planar_demos.npz")
     return fit_guide(cfg, robot, Demonstrations.load(path), dtype, device)

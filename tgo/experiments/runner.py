@@ -2,7 +2,7 @@
 and the writers of ``metrics.json``, ``summary.json``, ``trajectory.npz``, the deviation and cost
 figures and the Rerun recording.
 
-:mod:`tgo.experiments.planar`, :mod:`tgo.experiments.disentangle` and :mod:`tgo.experiments.human`
+:mod:`tgo.experiments.planar`, :mod:`tgo.experiments.disentangle.experiment` and :mod:`tgo.experiments.human`
 build their problems and their own metrics, and run them through these functions.
 
 Example::
@@ -28,9 +28,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .. import figures
-from ..plan_result import PlanResult
-from ..robot import Robot
+from tgo.viz import figures
+from tgo.optim.plan_result import PlanResult
+from tgo.robot.robot import Robot
 
 __all__ = [
     "OTHER",
@@ -163,7 +163,7 @@ def write_recording(path: Path, application_id: str, robot: Robot, results: dict
     """``run.rrd``: the demonstrations' EE paths, the distribution (``n_sigma`` ellipses), the
     scene (``log_scene(recording)``), the initial EE path and every planner's plan (``body``:
     its body spheres too, else the arm's skeleton only)."""
-    from ..recording import Recording
+    from tgo.viz.recording import Recording
 
     with Recording(path, application_id=application_id) as rec:
         rec.log_demonstrations(demo_ee)

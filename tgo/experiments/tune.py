@@ -1,10 +1,10 @@
 """The weight-tuning experiment behind ``scripts/tune.py``: CMA-ES (paper Sec. III-D, Algorithm 1,
-eq. 31) on an avoidance set (:class:`tgo.avoidance.AvoidanceSet`, a ``.npz``), with the report
+eq. 31) on an avoidance set (:class:`tgo.tuning.avoidance.AvoidanceSet`, a ``.npz``), with the report
 that judges it: L of the tuned point on the training and the held-out scenes, beside L of the
 set's expert weights θ* (where the set has them) and of the experiments' default configuration
 (``default_weights``, the planner settings of the set), which parameters the data determine
-(:func:`tgo.tuning_report.sensitivity`), what ended on a bound, and optionally a grid over the
-box on the held-out scenes (:func:`tgo.tuning_report.grid_search`).
+(:func:`tgo.tuning.report.sensitivity`), what ended on a bound, and optionally a grid over the
+box on the held-out scenes (:func:`tgo.tuning.report.grid_search`).
 
 Example::
 
@@ -23,15 +23,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..avoidance import AvoidanceSet
-from .. import data_path
-from ..planner_config import TERM_NAMES
-from ..robot import Robot
-from ..tuning import tune
-from ..tuning_objective import Objective
-from ..tuning_report import grid_search, sensitivity
-from ..tuning_space import SearchSpace
-from .tune_config import tuning_config
+from tgo.tuning.avoidance import AvoidanceSet
+from tgo import data_path
+from tgo.optim.planner_config import TERM_NAMES
+from tgo.robot.robot import Robot
+from tgo.tuning.tuner import tune
+from tgo.tuning.objective import Objective
+from tgo.tuning.report import grid_search, sensitivity
+from tgo.tuning.space import SearchSpace
+from tgo.experiments.tune_config import tuning_config
 
 __all__ = ["run", "PAPER_THETA"]
 
@@ -175,7 +175,7 @@ def run(cfg, out: Path) -> dict:
     (out / "tuned.yaml").write_text(tuned_cfg.to_yaml(f"the set's planner settings with the tuned values, for tgo plan --config\n{header}",
                                                        changed_only=False))
     if cfg.figures:
-        from ..figures import plot_convergence
+        from tgo.viz.figures import plot_convergence
 
         ref = {"default": metrics["L_default"]}
         if metrics["L_theta_star"] is not None:
@@ -195,7 +195,7 @@ def _ee(robot, q) -> np.ndarray:
 
 
 def _write_recording(path: Path, robot, data: AvoidanceSet, guide, evals: dict, splits, has_star: bool, result) -> None:
-    from ..recording import Recording
+    from tgo.viz.recording import Recording
 
     with Recording(path, application_id="tgo_tune", recording_name="weight tuning") as rec:
         rec.log_demonstrations(_ee(robot, data.guide_demos), entity="world/guide_demos")

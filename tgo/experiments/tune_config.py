@@ -12,9 +12,9 @@ import dataclasses
 import enum
 from typing import Dict, List, Optional
 
-from ..planner_config import TERM_NAMES
-from ..tuning import TuningConfig
-from .config import GradientName, StepName, name_enum
+from tgo.optim.planner_config import TERM_NAMES
+from tgo.tuning.tuner import TuningConfig
+from tgo.experiments.config import GradientName, StepName, name_enum
 
 __all__ = ["SpaceName", "WeightName", "TunePlannerConfig", "TuneConfig", "register", "tuning_config"]
 
@@ -84,7 +84,7 @@ def _value(x):
 
 
 def tuning_config(cfg):
-    """A :class:`tgo.tuning.TuningConfig` from a composed ``TuneConfig`` (DictConfig or dataclass)."""
+    """A :class:`tgo.tuning.tuner.TuningConfig` from a composed ``TuneConfig`` (DictConfig or dataclass)."""
     fixed = _value(cfg.fixed)
     hold = {str(k): float(v) for k, v in cfg.hold.items()}
     weights = [n for n in TERM_NAMES if n != fixed and n not in hold]

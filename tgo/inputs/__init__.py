@@ -21,8 +21,8 @@ Example::
         print(hit)        # "body sphere 3 on link 'panda_link4' and box 'table' (penetration 0.012 m)"
 """
 
-from .avoiding import AvoidingDemonstration, load_avoiding
-from .demonstrations import (
+from tgo.inputs.avoiding import AvoidingDemonstration, load_avoiding
+from tgo.inputs.demonstrations import (
     DEFAULT_TRIM_STILL,
     duplicate_demonstrations,
     load_demonstrations,
@@ -30,9 +30,9 @@ from .demonstrations import (
     parse_context,
     plain_npz_demonstrations,
 )
-from .files import InputError, read_yaml
-from .obstacles import UNITS, ObstacleSet, check_obstacle_units, collisions, load_obstacles, millimetre_warning
-from .robots import check_joint_limits, load_robot, require_joint_limits
+from tgo.inputs.files import InputError, read_yaml
+from tgo.inputs.obstacles import UNITS, ObstacleSet, check_obstacle_units, collisions, load_obstacles, millimetre_warning
+from tgo.inputs.robots import check_joint_limits, load_robot, require_joint_limits
 
 __all__ = [
     "InputError",

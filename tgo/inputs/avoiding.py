@@ -36,12 +36,12 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from ..clearance import body_clearance
-from ..demos import read_npz
-from ..robot import Robot
-from .demonstrations import _read_demo_csv
-from .files import InputError, _fail, read_yaml
-from .obstacles import ObstacleSet, check_obstacle_units, collisions, load_obstacles
+from tgo.scene.clearance import body_clearance
+from tgo.demos.demonstrations import read_npz
+from tgo.robot.robot import Robot
+from tgo.inputs.demonstrations import _read_demo_csv
+from tgo.inputs.files import InputError, _fail, read_yaml
+from tgo.inputs.obstacles import ObstacleSet, check_obstacle_units, collisions, load_obstacles
 
 __all__ = ["AvoidingDemonstration", "load_avoiding", "SPLITS", "DEFAULT_PENETRATION_TOLERANCE"]
 

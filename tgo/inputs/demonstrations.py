@@ -27,9 +27,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..demos import _CONTEXTS_KEY, Demonstrations, read_npz, uniform_in_time
-from ..robot import Robot
-from .files import _existing, _fail, _read_text
+from tgo.demos.demonstrations import _CONTEXTS_KEY, Demonstrations, read_npz, uniform_in_time
+from tgo.robot.robot import Robot
+from tgo.inputs.files import _existing, _fail, _read_text
 
 __all__ = [
     "load_demonstrations",
@@ -202,7 +202,7 @@ def _first_nonfinite_sample(a: np.ndarray) -> tuple[int, int]:
 
 def _bag_demonstrations(paths: list[Path], robot: Robot, topic: str | None, split_gap: float | None,
                         trim_still: float | None) -> Demonstrations:
-    from ..bags import read_demonstrations
+    from tgo.demos.bags import read_demonstrations
 
     trajs, names, durations, notes = [], [], [], []
     for p in paths:
@@ -238,12 +238,12 @@ def load_demonstrations(
       (:func:`plain_npz_demonstrations`; ``file.npz:ARRAY`` names its demonstration array);
     - CSV files, at least two (see the module docstring);
     - ROS 1 ``.bag`` / ROS 2 ``.db3``, ``.mcap`` or bag folders of ``sensor_msgs/JointState`` on
-      ``topic`` (:mod:`tgo.bags`: one demonstration per bag, or per segment split by a gap in time
+      ``topic`` (:mod:`tgo.demos.bags`: one demonstration per bag, or per segment split by a gap in time
       longer than ``split_gap`` s; resting samples within ``trim_still`` of the ends dropped).
 
     Checks the joint count against ``robot``, finite values, at least 2 demonstrations, no
     duplicates, and contexts on all or none. What was read as what is in ``metadata["read_as"]``."""
-    from ..bags import is_bag
+    from tgo.demos.bags import is_bag
 
     paths = [Path(p) for p in paths]
     if not paths:

@@ -10,7 +10,7 @@ Obstacle primitive files are YAML, in metres unless ``units`` says otherwise::
 (``size`` is the full side lengths; ``half_size`` may be given instead; a box rotation is ``rpy``
 (radians, URDF convention) or ``quaternion_wxyz``). The cuRobo/MotionBenchMaker world form
 ``{cuboid: {name: {dims, pose}}, cylinder: {name: {radius, height, pose}}}`` is read too
-(:mod:`tgo.world`). For a planar robot, centres and sizes have 2 coordinates.
+(:mod:`tgo.scene.world`). For a planar robot, centres and sizes have 2 coordinates.
 
 Example::
 
@@ -18,7 +18,7 @@ Example::
     from tgo.inputs import collisions, load_obstacles
     robot = tgo.Robot.builtin("panda")
     obstacles = load_obstacles(robot, primitives=["table.yaml"])
-    collisions(robot, obstacles, torch.tensor(tgo.robot.PANDA_HOME, dtype=torch.float64))   # [] when clear
+    collisions(robot, obstacles, torch.tensor(tgo.robot.robot.PANDA_HOME, dtype=torch.float64))   # [] when clear
 """
 
 from __future__ import annotations
@@ -32,12 +32,12 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..clearance import body_clearance
-from ..robot import Robot
-from ..scene import Scene
-from ..urdf import rpy_matrix
-from ..world import obstacle_scene, quaternion_matrix
-from .files import _existing, _fail, read_yaml
+from tgo.scene.clearance import body_clearance
+from tgo.robot.robot import Robot
+from tgo.scene.scene import Scene
+from tgo.robot.urdf import rpy_matrix
+from tgo.scene.world import obstacle_scene, quaternion_matrix
+from tgo.inputs.files import _existing, _fail, read_yaml
 
 __all__ = [
     "ObstacleSet",
@@ -235,7 +235,7 @@ def load_obstacles(
     covered by voxel spheres of side ``voxel`` m) and YAML primitive files. ``units`` is the
     point clouds' unit (and the primitive files' default); a cloud or primitive more than
     20 m from the origin with ``units="m"`` gets a warning that it looks like millimetres."""
-    from ..pointcloud import load_point_cloud, voxel_spheres
+    from tgo.scene.pointcloud import load_point_cloud, voxel_spheres
 
     if units not in UNITS:
         _fail(f"obstacles: units: expected one of {list(UNITS)}, got {units!r}")

@@ -1,6 +1,6 @@
 """Robot inputs: a built-in robot name or a URDF file, checked before a :class:`tgo.Robot` is built.
 
-The checks read the URDF's structure (:func:`tgo.urdf.urdf_outline`): one root link, joints of
+The checks read the URDF's structure (:func:`tgo.robot.urdf.urdf_outline`): one root link, joints of
 supported types between existing links, no link defined twice, limits that are numbers, at least
 one movable joint. Each problem is one :class:`tgo.inputs.InputError`.
 
@@ -19,9 +19,9 @@ from typing import Sequence
 
 from torch import Tensor
 
-from ..robot import BUILTIN_ROBOTS, Robot
-from ..urdf import urdf_outline
-from .files import _existing, _fail, _read_bytes
+from tgo.robot.robot import BUILTIN_ROBOTS, Robot
+from tgo.robot.urdf import urdf_outline
+from tgo.inputs.files import _existing, _fail, _read_bytes
 
 __all__ = ["load_robot", "require_joint_limits", "check_joint_limits", "URDF_JOINT_TYPES"]
 
@@ -59,9 +59,9 @@ def load_robot(
     end effector alone) or a YAML file (see :meth:`tgo.BodySpheres.load`), ``fixed_joints``
     ``{joint: value}`` freezes joints (e.g. a gripper's fingers), ``task_axes`` picks the world
     axes of a planar robot (default x y z), ``package_dirs`` are folders for ``package://``
-    paths (:func:`tgo.packages.package_roots`), ``joint_limits`` ``{joint: (lower, upper)}``
+    paths (:func:`tgo.robot.packages.package_roots`), ``joint_limits`` ``{joint: (lower, upper)}``
     sets limits the URDF lacks or overrides them, and ``sphere_options`` (e.g.
-    ``{"budget": 30}``, :class:`tgo.spheres.SphereFitConfig` fields) set the fit of spheres to
+    ``{"budget": 30}``, :class:`tgo.robot.sphere_fit.SphereFitConfig` fields) set the fit of spheres to
     the collision meshes."""
     text = str(spec)
     if text in BUILTIN_ROBOTS:

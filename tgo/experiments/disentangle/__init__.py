@@ -1,0 +1,1 @@
+"""The Panda rope-disentangling experiment (paper Sec. IV-B)."""

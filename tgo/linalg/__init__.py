@@ -1,0 +1,1 @@
+"""Banded linear algebra: band storage, prefix scans and the batched (block-)banded Cholesky solves."""

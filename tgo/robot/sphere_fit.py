@@ -1,0 +1,419 @@
+r"""Compact body spheres fitted to a robot's collision geometry (meshes and primitives).
+
+Each link's collision shapes (trimesh meshes in the link frame; :func:`fit_urdf` leaves out the
+links that no joint moves) are sampled on their surface and, by winding numbers, in their interior. For each
+sphere count two fits are tried and the one whose union has less volume outside the link's convex
+hull is kept: k-means centres of the interior samples, refined (every sample goes to the sphere of
+least power distance |p - c|² - r², each centre moves towards the centre of the smallest ball
+around its samples, the radius reaches its farthest sample), and a medial-axis set cover (interior
+samples with their distance to the surface plus a margin, picked greedily). Radii stop ``slack``
+(m) short of the fit's samples, then grow until every sample of a four times denser surface
+sampling lies within ``slack`` of the union. A total sphere ``budget`` is shared among the links
+greedily, one sphere at a time to the link whose union's volume outside its convex hull shrinks
+most.
+
+The fit is checked, per link, on fresh samples (another seed):
+
+* ``coverage_m``: the largest distance from a collision-surface sample to the sphere union;
+* ``volume_ratio``: the union's volume (Monte Carlo, with its standard error) over the volume of
+  the link's convex hull;
+* ``overshoot_m``: how far the union's surface sticks out beyond the convex hull.
+
+The hull is that of :mod:`tgo.robot.link_geometry` (an inner hull for a link of many vertices).
+
+Example::
+
+    from tgo.robot.packages import find_example_robot_data
+    from tgo.robot.sphere_fit import SphereFitConfig, fit_links, fit_urdf, link_geometry
+
+    path = find_example_robot_data() / "robots/ur_description/urdf/ur5_robot.urdf"
+    urdf = path.read_text()
+    fit = fit_urdf(urdf, base_dir=path.parent, config=SphereFitConfig(budget=6),
+                   links=["forearm_link", "wrist_1_link"])   # default: every link, 40 spheres at most
+    fit.body                          # tgo.BodySpheres in link frames
+    fit.summary()["coverage_m"]       # figures per link and in all (see above)
+    fit.write_yaml("spheres.yaml")    # the format that ``tgo plan --body-spheres`` reads
+
+    geoms = link_geometry(urdf, base_dir=path.parent, links=["wrist_1_link"])  # {link: [(trimesh, T)]}
+    fit_links(geoms, SphereFitConfig(per_link=3)).links[0].radii
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from tgo.robot.body_spheres import BodySpheres
+from tgo.core.checked_fields import check_fields, count, number
+from tgo.robot.link_geometry import distance_to_union, link_geometry, link_mesh, overshoot, sample_link, union_volume
+from tgo.robot.k_spheres import fit_k, grow, set_cover
+from tgo.robot.urdf import collision_shapes, static_links
+
+__all__ = [
+    "DEFAULT_SPHERE_BUDGET",
+    "FitLinks",
+    "SphereFitConfig",
+    "LinkFit",
+    "SphereFit",
+    "link_geometry",
+    "fit_links",
+    "fit_urdf",
+    "fit_request",
+    "split_options",
+    "record_fit",
+]
+
+# Spheres shared among all fitted links unless a budget is given (at least two per link; the links
+# use fewer when an extra sphere would shrink no union by more than ``min_gain``).
+DEFAULT_SPHERE_BUDGET = 40
+# Options of the primitive covers (tgo.BodySpheres.from_urdf) that may sit beside the fit's.
+COVER_OPTIONS = ("spacing", "box_cells", "mesh_pitch", "prune")
+_DENSE = 4  # the final radii reach surface samples this many times denser than the fit's
+
+
+class FitLinks(str, enum.Enum):
+    """Which links get fitted spheres: ``auto`` those with a mesh or a box among their collision
+    shapes (spheres and cylinders alone keep their exact covers), ``all`` every link with
+    collision geometry, ``none`` no link (meshes voxelized, boxes gridded, as
+    :meth:`tgo.BodySpheres.from_urdf` with ``fit="none"``)."""
+
+    AUTO = "auto"
+    ALL = "all"
+    NONE = "none"
+
+    @classmethod
+    def resolve(cls, value: "str | FitLinks") -> "FitLinks":
+        try:
+            return cls(value)
+        except ValueError:
+            raise ValueError(f"body spheres: unknown fit mode {value!r}, expected one of {[m.value for m in cls]}") from None
+
+
+@dataclasses.dataclass(frozen=True)
+class SphereFitConfig:
+    """Settings of the sphere fit (lengths in metres, volumes in m³).
+
+    ``budget``: spheres in total over the fitted links (default :data:`DEFAULT_SPHERE_BUDGET`, or
+    two per fitted link if that is more);
+    ``per_link``: exactly this many spheres per fitted link instead (overrides ``budget``);
+    ``max_per_link``: the most spheres one link gets from a total budget;
+    ``tolerance``: the coverage the fit is checked against (every surface sample within it);
+    ``slack``: radii stop this short of their farthest fitting sample (less than ``tolerance``);
+    ``min_gain``: a sphere from the budget goes to a link only if it shrinks its union by more;
+    ``surface_samples`` / ``interior_samples`` / ``volume_samples``: per link;
+    ``seed``: the fit's random numbers (the checks use ``seed + 1``);
+    ``fit``: which links are fitted (:class:`FitLinks`)."""
+
+    budget: int | None = count(None, low=1, optional=True)
+    per_link: int | None = count(None, low=1, optional=True)
+    max_per_link: int = count(10, low=1)
+    tolerance: float = number(0.005, ge=0)
+    slack: float = number(0.002, ge=0)
+    min_gain: float = number(2e-6, ge=0)
+    surface_samples: int = count(3000, low=1)
+    interior_samples: int = count(1000, low=1)
+    volume_samples: int = count(40000, low=1)
+    iterations: int = count(20, low=1)
+    seed: int = count(0)
+    fit: str = "auto"
+
+    def __post_init__(self):
+        check_fields(self, "body spheres")
+        if self.slack >= self.tolerance > 0:
+            raise ValueError(f"body spheres: expected slack < tolerance, got slack {self.slack} m, tolerance {self.tolerance} m")
+        object.__setattr__(self, "fit", FitLinks.resolve(self.fit).value)
+
+    @classmethod
+    def from_mapping(cls, options: Mapping | None) -> "SphereFitConfig":
+        """From a config block such as ``body_spheres: {budget: 30}``; unknown keys raise."""
+        options = dict(options or {})
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(map(str, options)) - names)
+        if unknown:
+            raise ValueError(f"body spheres: unknown fit option(s) {unknown}, expected some of {sorted(names)}")
+        return cls(**options)
+
+    def total(self, links: int) -> int:
+        """The total budget for ``links`` fitted links: ``budget``, or by default
+        :data:`DEFAULT_SPHERE_BUDGET` and at least two spheres per link."""
+        return max(DEFAULT_SPHERE_BUDGET, 2 * links) if self.budget is None else int(self.budget)
+
+
+@dataclasses.dataclass(frozen=True)
+class LinkFit:
+    """The spheres of one link (link frame) and their checks (see the module docstring)."""
+
+    link: str
+    centres: np.ndarray  # (k, 3)
+    radii: np.ndarray  # (k,)
+    hull_volume: float
+    union_volume: float
+    union_volume_error: float  # one standard error of the Monte Carlo estimate
+    coverage: float  # largest distance of a fresh surface sample to the union
+    overshoot: float  # largest distance of the union's surface outside the convex hull
+
+    @property
+    def count(self) -> int:
+        return len(self.radii)
+
+    def summary(self) -> dict:
+        return {"spheres": self.count, "coverage_m": round(self.coverage, 5),
+                "hull_volume_m3": float(f"{self.hull_volume:.4g}"), "union_volume_m3": float(f"{self.union_volume:.4g}"),
+                "volume_ratio": round(float(self.union_volume / max(self.hull_volume, 1e-12)), 3),
+                "overshoot_m": round(self.overshoot, 4)}
+
+
+@dataclasses.dataclass(frozen=True)
+class SphereFit:
+    """Fitted links and the spheres of the links left to their primitive covers (``others``)."""
+
+    links: tuple[LinkFit, ...]
+    others: BodySpheres | None
+    config: SphereFitConfig
+
+    @property
+    def fitted(self) -> BodySpheres:
+        links = tuple(f.link for f in self.links for _ in range(f.count))
+        return BodySpheres(links, np.concatenate([f.centres for f in self.links] or [np.zeros((0, 3))]),
+                           np.concatenate([f.radii for f in self.links] or [np.zeros(0)]))
+
+    @property
+    def body(self) -> BodySpheres:
+        """Every link's spheres: the fitted ones, then the primitive covers."""
+        fitted = self.fitted
+        if self.others is None or not self.others.links:
+            return fitted
+        return BodySpheres(fitted.links + self.others.links, np.concatenate([fitted.offsets, self.others.offsets]),
+                           np.concatenate([fitted.radii, self.others.radii]))
+
+    def summary(self) -> dict:
+        """Counts per link and the fit's figures, as ``tgo info`` prints them."""
+        hull = sum(f.hull_volume for f in self.links)
+        union = sum(f.union_volume for f in self.links)
+        err = math.sqrt(sum(f.union_volume_error ** 2 for f in self.links))
+        out = {"fitted_spheres": sum(f.count for f in self.links),
+               "budget": self.config.per_link and f"{self.config.per_link} per link" or self.config.total(len(self.links)),
+               "tolerance_m": self.config.tolerance}
+        if self.links:
+            out.update({"coverage_m": round(max(f.coverage for f in self.links), 5),
+                        "volume_ratio": round(float(union / max(hull, 1e-12)), 3),
+                        "volume_ratio_error": round(float(err / max(hull, 1e-12)), 3),
+                        "overshoot_m": round(max(f.overshoot for f in self.links), 4)})
+        out["per_link"] = {f.link: f.summary() for f in self.links}
+        if self.others is not None and self.others.links:
+            out["primitive_spheres"] = {l: self.others.links.count(l) for l in dict.fromkeys(self.others.links)}
+        return out
+
+    def write_yaml(self, path: str | Path) -> Path:
+        """The spheres as ``{link: [{offset, radius}]}`` (:meth:`tgo.BodySpheres.load`), with the
+        fit's figures as comments."""
+        import yaml
+
+        path = Path(path)
+        s = self.summary()
+        lines = ["# Body spheres, link frames, metres (tgo spheres). Edit freely; tgo plan --body-spheres reads this file.",
+                 f"# fitted spheres: {s['fitted_spheres']}, budget {s['budget']}, coverage tolerance {s['tolerance_m']} m"]
+        for link, f in s["per_link"].items():
+            lines.append(f"# {link}: {f['spheres']} spheres, coverage {f['coverage_m']} m, union/hull volume "
+                         f"{f['volume_ratio']}, overshoot {f['overshoot_m']} m")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("\n".join(lines) + "\n" + yaml.safe_dump(self.body.to_spec(), sort_keys=False, default_flow_style=None))
+        return path
+
+
+def split_options(options: Mapping | None) -> tuple[SphereFitConfig, dict]:
+    """Sphere options -> (the fit's config, the primitive-cover options ``spacing``,
+    ``box_cells``, ``mesh_pitch``, ``prune`` of :meth:`tgo.BodySpheres.from_urdf`)."""
+    options = dict(options or {})
+    cover = {k: options.pop(k) for k in COVER_OPTIONS if k in options}
+    return SphereFitConfig.from_mapping(options), cover
+
+
+def fit_request(path: str | Path) -> dict | None:
+    """The fit settings of a YAML file ``body_spheres: {budget: N, ...}``, or None when the file
+    holds spheres (or is not a readable YAML mapping)."""
+    import yaml
+
+    path = Path(path)
+    try:
+        spec = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return None
+    block = spec.get("body_spheres") if isinstance(spec, dict) else None
+    if isinstance(block, dict) and block and not any(isinstance(v, (list, tuple)) for v in block.values()):
+        return dict(block)  # settings; a mapping link -> [spheres] holds lists
+    return None
+
+
+# ---------------------------------------------------------------------- the fit
+class _LinkFitter:
+    """One link's samples and its fits by sphere count, computed when first asked for."""
+
+    def __init__(self, link: str, geoms: Sequence[tuple], cfg: SphereFitConfig, counts: Sequence[int]):
+        self.link, self.cfg, self.counts = link, cfg, list(counts)
+        rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, *link.encode()]))
+        self.meshes, self.hull = link_mesh(geoms)
+        self.surface, self.interior = sample_link(self.meshes, self.hull, cfg.surface_samples, cfg.interior_samples, rng)
+        self.cover = np.concatenate([self.surface, self.interior])
+        self.dense, _ = sample_link(self.meshes, self.hull, _DENSE * cfg.surface_samples, 0, rng)
+        self._covers: dict | None = None
+        self._fits: dict = {}
+
+    def fit(self, k: int) -> tuple[np.ndarray, np.ndarray, float]:
+        """(centres, radii, the union's volume outside the convex hull) of the better of the
+        k-means and the set-cover fit with at most k spheres."""
+        if k not in self._fits:
+            cfg, seed = self.cfg, [self.cfg.seed, *self.link.encode()]
+            if self._covers is None:
+                self._covers = set_cover(self.cover, self.interior, self.surface, self.counts, cfg.slack,
+                                          np.random.default_rng([seed[0], 3, *seed[1:]]))
+            tries = [fit_k(self.cover, self.interior, k, cfg, np.random.default_rng([seed[0], k, *seed[1:]]))]
+            if k in self._covers:
+                tries.append(self._covers[k])
+            for c, r in tries:  # both already stop ``slack`` short of their samples
+                r = grow(self.dense, c, r, cfg.slack)
+                excess, _ = union_volume(c, r, cfg.volume_samples // 8, np.random.default_rng([cfg.seed, 7, k]), self.hull)
+                if k not in self._fits or excess < self._fits[k][2]:
+                    self._fits[k] = (c, r, excess)
+        return self._fits[k]
+
+
+def _check(link, c, r, meshes, hull, cfg) -> LinkFit:
+    """The link's figures from fresh samples (seed + 1)."""
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed + 1, *link.encode()]))
+    surface, _ = sample_link(meshes, hull, 2 * cfg.surface_samples, 0, rng)
+    c, r = c.copy(), r.copy()
+    c.setflags(write=False)
+    r.setflags(write=False)
+    vol, err = union_volume(c, r, cfg.volume_samples, rng)
+    return LinkFit(link, c, r, float(hull.volume), float(vol), float(err), float(distance_to_union(surface, c, r).max()),
+                   overshoot(c, r, hull))
+
+
+def fit_links(geometry: Mapping[str, Sequence[tuple]], config: SphereFitConfig | None = None) -> SphereFit:
+    """Fit spheres to each link of ``geometry`` ``{link: [(trimesh.Trimesh, T (4, 4)), ...]}``
+    (meshes in their own frame, T their pose in the link frame; see :func:`link_geometry`).
+
+    With ``config.per_link`` every link gets that many spheres; otherwise the total
+    ``config.budget`` is shared: each link starts with one sphere and the next sphere goes to the
+    link whose union's volume outside the link's convex hull it shrinks most, while that exceeds
+    ``min_gain``."""
+    cfg = config or SphereFitConfig()
+    links = [l for l, g in geometry.items() if len(g)]
+    if not links:
+        return SphereFit((), None, cfg)
+    if cfg.per_link is not None:
+        counts = {l: [cfg.per_link] for l in links}
+    else:
+        total = cfg.total(len(links))
+        if total < len(links):
+            raise ValueError(f"body spheres: a budget of {total} spheres is less than one per fitted link ({len(links)} links)")
+        top = min(cfg.max_per_link, total - len(links) + 1)
+        counts = {l: list(range(1, top + 1)) for l in links}
+    fitters = {l: _LinkFitter(l, geometry[l], cfg, counts[l]) for l in links}
+    chosen = {l: counts[l][0] for l in links}
+    best = {l: fitters[l].fit(chosen[l]) for l in links}  # the least excess with at most chosen[l] spheres
+    if cfg.per_link is None:
+        spare = total - len(links)
+        while spare > 0:
+            gains = {}
+            for l in links:
+                if chosen[l] + 1 in counts[l]:
+                    gains[l] = best[l][2] - min(best[l][2], fitters[l].fit(chosen[l] + 1)[2])
+            if not gains:
+                break
+            l = max(gains, key=gains.get)
+            if gains[l] <= cfg.min_gain:
+                break
+            chosen[l] += 1
+            spare -= 1
+            if fitters[l].fit(chosen[l])[2] < best[l][2]:
+                best[l] = fitters[l].fit(chosen[l])
+    out = []
+    for l in links:
+        c, r, _ = best[l]
+        out.append(_check(l, c, r, fitters[l].meshes, fitters[l].hull, cfg))
+    return SphereFit(tuple(out), None, cfg)
+
+
+def fit_urdf(urdf: str | bytes, base_dir: str | Path | None = None, package_dirs: Mapping[str, str | Path] | Sequence | None = None,
+             config: SphereFitConfig | None = None, links: Sequence[str] | None = None, **cover_options) -> SphereFit:
+    """Body spheres for a URDF (text): the links that ``config.fit`` selects are fitted
+    (:func:`fit_links`), the others keep the primitive covers of :meth:`tgo.BodySpheres.from_urdf`
+    (``cover_options``: ``spacing``, ``box_cells``, ``mesh_pitch``). Links that no joint moves
+    (:func:`static_links`, e.g. the base) get no spheres: they are not part of the moving body
+    (:class:`tgo.Robot` would drop their spheres) and use none of the budget. The last few fits
+    are kept: the same text, folders and settings give the same fit, computed once."""
+    cfg = config or SphereFitConfig()
+    folders = package_dirs.items() if isinstance(package_dirs, Mapping) else (package_dirs or ())
+    key = (urdf, str(base_dir), tuple(sorted(str(f) for f in folders)), cfg,
+           None if links is None else tuple(links), tuple(sorted(cover_options.items())))
+    if key not in _FIT_CACHE:
+        while len(_FIT_CACHE) >= _FIT_CACHE_SIZE:
+            _FIT_CACHE.pop(next(iter(_FIT_CACHE)))
+        _FIT_CACHE[key] = _fit_urdf(urdf, base_dir, package_dirs, cfg, links, cover_options)
+    return _FIT_CACHE[key]
+
+
+_FIT_CACHE: dict = {}  # the same URDF, folder and settings give the same (seeded) fit
+_FIT_CACHE_SIZE = 8
+
+
+def _fit_urdf(urdf, base_dir, package_dirs, cfg: SphereFitConfig, links, cover_options) -> SphereFit:
+    mode = FitLinks.resolve(cfg.fit)
+    static = set(static_links(urdf))
+    shapes = [sh for sh in collision_shapes(urdf) if (links is None or sh.link in set(links)) and sh.link not in static]
+    kinds: dict[str, set[str]] = {}
+    for sh in shapes:
+        kinds.setdefault(sh.link, set()).add(sh.kind)
+    if mode is FitLinks.ALL:
+        chosen = list(kinds)
+    elif mode is FitLinks.AUTO:
+        chosen = [l for l, k in kinds.items() if k & {"mesh", "box"}]
+    else:
+        chosen = []
+    rest = [l for l in kinds if l not in set(chosen)]
+    fit = fit_links(link_geometry(urdf, base_dir, package_dirs, chosen), cfg) if chosen else SphereFit((), None, cfg)
+    others = None
+    if rest:
+        others = BodySpheres.from_urdf(urdf, links=rest, base_dir=base_dir, package_dirs=package_dirs, fit="none", **cover_options)
+    if not chosen and not rest:
+        on_static = sorted({sh.link for sh in collision_shapes(urdf)} & static)
+        if on_static:
+            raise ValueError(f"body spheres: every collision shape is on a link that no joint moves ({on_static})")
+        raise ValueError("body spheres: the URDF has no collision shapes" + (f" on links {list(links)}" if links else ""))
+    return SphereFit(fit.links, others, cfg)
+
+
+# ---------------------------------------------------------------------- recording
+def record_fit(fit: SphereFit, geometry: Mapping[str, Sequence[tuple]], frames: Mapping[str, np.ndarray], path: str | Path) -> Path:
+    """An ``.rrd`` of the spheres over the collision meshes: ``world/links/{link}`` carries the
+    link's pose ``frames[link]`` (4, 4), with ``/collision`` (the link's meshes, ``Mesh3D``) and
+    ``/spheres`` (``Ellipsoids3D``) in the link frame."""
+    import rerun as rr
+
+    from tgo.viz.recording import Recording
+
+    body = fit.body
+    names = np.asarray(body.links)
+    with Recording(path, recording_name="tgo body spheres") as rec:
+        for link in dict.fromkeys([*geometry, *body.links]):
+            T = np.asarray(frames.get(link, np.eye(4)), dtype=np.float64)
+            ent = f"world/links/{link}"
+            rec.stream.log(ent, rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]), static=True)
+            for i, (mesh, M) in enumerate(geometry.get(link, ())):
+                m = mesh.copy()
+                m.apply_transform(np.asarray(M, dtype=np.float64))
+                rec.stream.log(f"{ent}/collision/{i}", rr.Mesh3D(vertex_positions=m.vertices.astype(np.float32),
+                               triangle_indices=m.faces.astype(np.uint32), vertex_normals=m.vertex_normals.astype(np.float32),
+                               albedo_factor=(170, 170, 190, 255)), static=True)
+            mask = names == link
+            if mask.any():
+                rec.stream.log(f"{ent}/spheres", rr.Ellipsoids3D(centers=body.offsets[mask], radii=body.radii[mask],
+                               colors=[(230, 120, 30, 110)], fill_mode=rr.components.FillMode.Solid), static=True)
+    return Path(path)

@@ -1,0 +1,1 @@
+"""Visualization: Rerun recordings and their blueprints, matplotlib figures."""
