@@ -49,9 +49,10 @@ optimizer:
   armijo: 1.0e-4
   tolerance: 1.0e-6      # converged: the last step decreased the cost by at most this, relative, ...
   gradient_tolerance: 1.0e-4  # ... and the gradient in the step's metric, ∇Cᵀ A⁻¹ ∇C <= this · |C|
+  cost_floor: 1.0e-6     # ... with |C| floored at this (cost units): binds only on costs near 0, none here
   subsamples: 4          # obstacle-cost samples per segment
   check_resolution: 10   # dense collision check: samples per segment
-  gradient: exact        # exact (gradient of the discretized cost) | functional (eqs. 17, 25) | autograd
+  gradient: exact        # exact (gradient of the discretized cost) | functional (eqs. 17, 25; step covariant only) | autograd
   limit_iterations: 10
   trials_per_round: 1    # covariant: line-search step sizes evaluated per call (same plan; 2 is faster for single plans)
   compile: false         # one torch.compile graph for the evaluation (pays off over many plans; the first compiles)

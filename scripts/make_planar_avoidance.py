@@ -80,7 +80,7 @@ def smooth_noise(robot, traj: torch.Tensor, rng: np.random.Generator) -> torch.T
     basis = np.stack([np.sin(k * math.pi * t) for k in (1, 2, 3)], 1)  # (N, 3)
     a = rng.standard_normal((3, D))
     dq = torch.as_tensor(basis @ a, dtype=traj.dtype)
-    ee = lambda q: robot.kinematics(q, validate=False).positions[..., 0, :]
+    ee = lambda q: robot.kinematic_state(q, validate=False).positions[..., 0, :]
     scale = 1e-3
     for _ in range(3):  # nearly linear at mm scale; a few fixed-point steps settle the amplitude
         rms = float((ee(traj + scale * dq) - ee(traj)).norm(dim=-1).pow(2).mean().sqrt())

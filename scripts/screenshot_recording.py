@@ -9,7 +9,9 @@ on a pipe (``--remote-debugging-pipe``: NUL-separated JSON messages on file desc
 so no websocket client and no debugging port are needed). Waiting is real time: first until the
 viewer's WebAssembly has started (its canvas is shown), then until ``--settle`` seconds have
 passed and two screenshots taken ``--interval`` seconds apart are identical (the viewer has
-loaded the recording and stopped redrawing), at most ``--timeout`` seconds in all.
+loaded the recording and stopped redrawing), at most ``--timeout`` seconds in all. However it
+ends, the viewer server (in a process group of its own) is stopped and waited for before
+:func:`screenshot` returns or raises.
 
 Needs Debian's ``chromium`` (``--chromium`` or ``$CHROMIUM``, default ``/usr/bin/chromium``);
 nothing here is used by the ``tgo`` package.
@@ -23,6 +25,7 @@ import fcntl
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -50,6 +53,38 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def _rerun_command() -> list[str]:
+    """The viewer binary that rerun-sdk ships (``rerun_cli``, or ``$RERUN_CLI_PATH``), run itself:
+    ``python -m rerun`` runs it as a child of its own, which would outlive the wrapper."""
+    try:
+        import rerun_cli
+    except ImportError:
+        rerun_cli = None
+    exe = os.environ.get("RERUN_CLI_PATH") or (str(Path(rerun_cli.__file__).parent / "rerun") if rerun_cli else "")
+    if exe and Path(exe).is_file() and os.access(exe, os.X_OK):
+        return [exe]
+    return [sys.executable, "-m", "rerun"]
+
+
+def _stop(proc: subprocess.Popen, grace: float = 10.0) -> None:
+    """End ``proc``, started in a session of its own, and whatever it started: SIGTERM to its
+    process group, SIGKILL after ``grace`` seconds; wait for it, then SIGKILL what is left of
+    the group (a process group's id is not reused while any of its processes lives)."""
+    def signal_group(sig: int) -> None:
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:  # the whole group has ended
+            pass
+
+    signal_group(signal.SIGTERM)
+    try:
+        proc.wait(timeout=grace)
+    except subprocess.TimeoutExpired:
+        signal_group(signal.SIGKILL)
+        proc.wait()
+    signal_group(signal.SIGKILL)
 
 
 def _wait_http(url: str, deadline: float, proc: subprocess.Popen) -> None:
@@ -144,9 +179,9 @@ def screenshot(rrd: Path, out: Path, width: int = 1600, height: int = 900, settl
     web, grpc = _free_port(), _free_port()
     deadline = time.monotonic() + timeout
     env = dict(os.environ, RERUN_ANALYTICS="false")
-    server = subprocess.Popen([sys.executable, "-m", "rerun", "--serve-web", str(rrd), "--bind", "127.0.0.1",
+    server = subprocess.Popen([*_rerun_command(), "--serve-web", str(rrd), "--bind", "127.0.0.1",
                                "--web-viewer-port", str(web), "--port", str(grpc)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True)
     try:
         _wait_http(f"http://127.0.0.1:{web}/", deadline, server)
         url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
@@ -183,11 +218,7 @@ def screenshot(rrd: Path, out: Path, width: int = 1600, height: int = 900, settl
             finally:
                 cdp.close()
     finally:
-        server.terminate()
-        try:
-            server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        _stop(server)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_bytes(base64.b64decode(shot))
@@ -218,4 +249,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    for _sig in (signal.SIGTERM, signal.SIGHUP):  # as SystemExit, so that screenshot() stops its server
+        signal.signal(_sig, lambda signum, frame: sys.exit(128 + signum))
     sys.exit(main())

@@ -1,5 +1,8 @@
 """Tests for tgo.linalg.band_storage, tgo.linalg.banded and tgo.linalg.prefix_scan: band storage, banded Cholesky, scan-based
-solve vs dense / sequential solves."""
+solve vs dense / sequential solves.
+
+One test per behaviour: a grid of sizes, bandwidths, batch shapes or matrix kinds is checked
+inside the test by :func:`check_each`, which runs every case and names each one that fails."""
 
 import functools
 import zlib
@@ -115,6 +118,28 @@ def backward_err(band: torch.Tensor, x: torch.Tensor, b: torch.Tensor) -> float:
     return float((res / (a_norm * x.abs().amax(dim=(-2, -1)))).max())
 
 
+def check_each(check, cases) -> None:
+    """Run ``check(**case)`` for every case of a grid (a list of keyword-argument dicts) and fail
+    naming each case that fails and why: one test per behaviour, every case still checked."""
+    failed = []
+    for case in cases:
+        try:
+            check(**case)
+        except (Exception, pytest.fail.Exception) as exc:  # an assert, a missing raise or an error
+            name = ", ".join(f"{k}={v!r}" for k, v in case.items())
+            lines = [tb.tb_lineno for tb in _frames(exc.__traceback__) if tb.tb_frame.f_code.co_filename == __file__]
+            first = (str(exc).strip().splitlines() or [""])[0][:300]
+            failed.append(f"[{name}] line {lines[-1] if lines else '?'}: {type(exc).__name__}: {first}")
+    if failed:
+        pytest.fail(f"{len(failed)} of {len(cases)} cases failed:\n" + "\n".join(failed), pytrace=False)
+
+
+def _frames(tb):
+    while tb is not None:
+        yield tb
+        tb = tb.tb_next
+
+
 def dense_check_idx(B: int) -> torch.Tensor:
     return torch.linspace(0, B - 1, min(B, DENSE_CHECK_MAX)).round().long().unique()
 
@@ -141,23 +166,20 @@ def dense_lower(Lband: torch.Tensor) -> torch.Tensor:
 
 
 # ---------------------------------------------------------------------- solve vs dense
-@pytest.mark.parametrize("R", RHS_COLS)
-@pytest.mark.parametrize("kind,p", CASES)
-@pytest.mark.parametrize("B,n", SMALL_SIZES)
-def test_solve_matches_dense_small(B, n, kind, p, R):
-    check_against_dense(kind, p, B, n, R)
+def test_solve_matches_dense_small():
+    """Every matrix kind, bandwidth and number of right-hand sides at the small sizes."""
+    check_each(check_against_dense,
+               [dict(B=B, n=n, kind=kind, p=p, R=R) for B, n in SMALL_SIZES for kind, p in CASES for R in RHS_COLS])
 
 
-@pytest.mark.parametrize("kind,p,R", LARGE_CASES)
-@pytest.mark.parametrize("B,n", LARGE_SIZES)
-def test_solve_matches_dense_large(B, n, kind, p, R):
-    check_against_dense(kind, p, B, n, R)
+def test_solve_matches_dense_large():
+    check_each(check_against_dense,
+               [dict(B=B, n=n, kind=kind, p=p, R=R) for B, n in LARGE_SIZES for kind, p, R in LARGE_CASES])
 
 
-@pytest.mark.parametrize("kind,p", [("metric", 1), ("kwk", 3)])
-@pytest.mark.parametrize("B", BATCH_SIZES)
-def test_solve_batch_sizes(B, kind, p):
-    check_against_dense(kind, p, B, 64, 7)
+def test_solve_batch_sizes():
+    check_each(check_against_dense,
+               [dict(B=B, n=64, kind=kind, p=p, R=7) for B in BATCH_SIZES for kind, p in [("metric", 1), ("kwk", 3)]])
 
 
 def test_metric_accuracy_vs_long_double():
@@ -186,52 +208,58 @@ def test_metric_accuracy_vs_long_double():
 
 
 # ---------------------------------------------------------------------- factorization / sequential / matvec
-@pytest.mark.parametrize("kind,p", CASES)
-@pytest.mark.parametrize("B,n", [(7, 64), (2, 300)])
-def test_factor_reconstructs(B, n, kind, p):
-    band, chol = problem(kind, p, B, n)
-    assert chol.L.shape == band.shape and chol.p == p and chol.n == n
-    assert bool((chol.L[:, 0] > 0).all())
-    L = dense_lower(chol.L)
-    A = banded_to_dense(band)
-    assert float((L @ L.mT - A).norm() / A.norm()) < 1e-14
+def test_factor_reconstructs():
+    def check(B, n, kind, p):
+        band, chol = problem(kind, p, B, n)
+        assert chol.L.shape == band.shape and chol.p == p and chol.n == n
+        assert bool((chol.L[:, 0] > 0).all())
+        L = dense_lower(chol.L)
+        A = banded_to_dense(band)
+        assert float((L @ L.mT - A).norm() / A.norm()) < 1e-14
+
+    check_each(check, [dict(B=B, n=n, kind=kind, p=p) for B, n in [(7, 64), (2, 300)] for kind, p in CASES])
 
 
-@pytest.mark.parametrize("R", RHS_COLS)
-@pytest.mark.parametrize("kind,p", CASES)
-@pytest.mark.parametrize("B,n", [(1, 5), (7, 64), (64, 1024)])
-def test_sequential_matches_scan(B, n, kind, p, R):
-    _, chol = problem(kind, p, B, n)
-    b = torch.randn(B, n, R, generator=make_gen("seq", B, n, R), dtype=DTYPE)
-    assert rel_err(chol.solve_sequential(b), chol.solve(b)) < 1e-12
+def test_sequential_matches_scan():
+    def check(B, n, kind, p, R):
+        _, chol = problem(kind, p, B, n)
+        b = torch.randn(B, n, R, generator=make_gen("seq", B, n, R), dtype=DTYPE)
+        assert rel_err(chol.solve_sequential(b), chol.solve(b)) < 1e-12
+
+    check_each(check, [dict(B=B, n=n, kind=kind, p=p, R=R)
+                       for B, n in [(1, 5), (7, 64), (64, 1024)] for kind, p in CASES for R in RHS_COLS])
 
 
-@pytest.mark.parametrize("kind,p", CASES)
-def test_matvec_matches_dense_and_inverts_solve(kind, p):
-    B, n = 5, 40
-    band, chol = problem(kind, p, B, n)
-    x = torch.randn(B, n, 3, generator=make_gen("mv", kind, p), dtype=DTYPE)
-    assert rel_err(banded_matvec(band, x), banded_to_dense(band) @ x) < 1e-14
-    y = chol.solve(x)
-    assert backward_err(band, y, x) < BACKWARD_TOL
-    assert rel_err(banded_matvec(band, y), x) < (1e-9 if kind == "metric" else 1e-13)  # metric: cond ~1e5 here
+def test_matvec_matches_dense_and_inverts_solve():
+    def check(kind, p):
+        B, n = 5, 40
+        band, chol = problem(kind, p, B, n)
+        x = torch.randn(B, n, 3, generator=make_gen("mv", kind, p), dtype=DTYPE)
+        assert rel_err(banded_matvec(band, x), banded_to_dense(band) @ x) < 1e-14
+        y = chol.solve(x)
+        assert backward_err(band, y, x) < BACKWARD_TOL
+        assert rel_err(banded_matvec(band, y), x) < (1e-9 if kind == "metric" else 1e-13)  # metric: cond ~1e5 here
+
+    check_each(check, [dict(kind=kind, p=p) for kind, p in CASES])
 
 
 # ---------------------------------------------------------------------- band storage
-@pytest.mark.parametrize("p", (0,) + BANDWIDTHS)
-def test_band_storage_roundtrip(p):
-    g = make_gen("roundtrip", p)
-    B, n = 3, 9
-    X = torch.randn(B, n, n, generator=g, dtype=DTYPE)
-    i, j = torch.meshgrid(torch.arange(n), torch.arange(n), indexing="ij")
-    A = (X + X.mT) * ((i - j).abs() <= p)  # symmetric, bandwidth p
-    band = banded_from_dense(A, p)
-    assert band.shape == (B, p + 1, n)
-    for k in range(p + 1):
-        for r in range(n):
-            assert band[1, k, r] == (A[1, r, r - k] if r >= k else 0)
-    assert torch.equal(banded_to_dense(band), A)
-    assert torch.equal(banded_from_dense(banded_to_dense(band), p), band)
+def test_band_storage_roundtrip():
+    def check(p):
+        g = make_gen("roundtrip", p)
+        B, n = 3, 9
+        X = torch.randn(B, n, n, generator=g, dtype=DTYPE)
+        i, j = torch.meshgrid(torch.arange(n), torch.arange(n), indexing="ij")
+        A = (X + X.mT) * ((i - j).abs() <= p)  # symmetric, bandwidth p
+        band = banded_from_dense(A, p)
+        assert band.shape == (B, p + 1, n)
+        for k in range(p + 1):
+            for r in range(n):
+                assert band[1, k, r] == (A[1, r, r - k] if r >= k else 0)
+        assert torch.equal(banded_to_dense(band), A)
+        assert torch.equal(banded_from_dense(banded_to_dense(band), p), band)
+
+    check_each(check, [dict(p=p) for p in (0,) + BANDWIDTHS])
 
 
 def test_kwk_helper_matches_dense():
@@ -247,28 +275,32 @@ def test_kwk_helper_matches_dense():
 
 
 # ---------------------------------------------------------------------- edge cases and shapes
-@pytest.mark.parametrize("p", (0,) + BANDWIDTHS)
-def test_n_equals_one(p):
-    band = torch.zeros(3, p + 1, 1, dtype=DTYPE)
-    band[:, 0, 0] = torch.tensor([2.0, 4.0, 0.5], dtype=DTYPE)
-    b = torch.randn(3, 1, 2, generator=make_gen("n1", p), dtype=DTYPE)
-    x = solve_banded_spd(band, b)
-    assert torch.allclose(x, b / band[:, 0, 0, None, None], rtol=1e-15, atol=0)
-    assert torch.allclose(BandedCholesky(band).solve_sequential(b), x, rtol=1e-15, atol=0)
+def test_n_equals_one():
+    def check(p):
+        band = torch.zeros(3, p + 1, 1, dtype=DTYPE)
+        band[:, 0, 0] = torch.tensor([2.0, 4.0, 0.5], dtype=DTYPE)
+        b = torch.randn(3, 1, 2, generator=make_gen("n1", p), dtype=DTYPE)
+        x = solve_banded_spd(band, b)
+        assert torch.allclose(x, b / band[:, 0, 0, None, None], rtol=1e-15, atol=0)
+        assert torch.allclose(BandedCholesky(band).solve_sequential(b), x, rtol=1e-15, atol=0)
+
+    check_each(check, [dict(p=p) for p in (0,) + BANDWIDTHS])
 
 
-@pytest.mark.parametrize("n", (1, 2, 3))
-def test_n_less_than_p_and_unused_corner_ignored(n):
-    p = 3
-    band, chol = problem("diagdom", p, 4, n)
-    b = torch.randn(4, n, 2, generator=make_gen("np-rhs", n), dtype=DTYPE)
-    x_ref = dense_solve(banded_to_dense(band), b)
-    assert rel_err(chol.solve(b), x_ref) < RTOL
-    assert rel_err(chol.solve_sequential(b), x_ref) < RTOL
-    junk = band + 100.0 * (1 - lower_band_mask(p, n))  # entries band[k, i<k] do not exist and must be ignored
-    assert rel_err(solve_banded_spd(junk, b), x_ref) < RTOL
-    assert torch.equal(banded_to_dense(junk), banded_to_dense(band))
-    assert torch.equal(banded_matvec(junk, b), banded_matvec(band, b))
+def test_n_less_than_p_and_unused_corner_ignored():
+    def check(n):
+        p = 3
+        band, chol = problem("diagdom", p, 4, n)
+        b = torch.randn(4, n, 2, generator=make_gen("np-rhs", n), dtype=DTYPE)
+        x_ref = dense_solve(banded_to_dense(band), b)
+        assert rel_err(chol.solve(b), x_ref) < RTOL
+        assert rel_err(chol.solve_sequential(b), x_ref) < RTOL
+        junk = band + 100.0 * (1 - lower_band_mask(p, n))  # entries band[k, i<k] do not exist and must be ignored
+        assert rel_err(solve_banded_spd(junk, b), x_ref) < RTOL
+        assert torch.equal(banded_to_dense(junk), banded_to_dense(band))
+        assert torch.equal(banded_matvec(junk, b), banded_matvec(band, b))
+
+    check_each(check, [dict(n=n) for n in (1, 2, 3)])
 
 
 def test_vector_rhs_and_batch_shapes():
@@ -342,17 +374,19 @@ def test_bad_shapes_raise():
 
 
 # ---------------------------------------------------------------------- dtype / device
-@pytest.mark.parametrize("kind,p", [("kwk", 1), ("kwk", 3), ("diagdom", 2)])
-def test_float32(kind, p):
-    band, chol = problem(kind, p, 7, 64)
-    b = torch.randn(7, 64, 3, generator=make_gen("f32", kind, p), dtype=DTYPE)
-    chol32 = BandedCholesky(band.float())
-    x32 = chol32.solve(b.float())
-    assert chol32.L.dtype == torch.float32 and x32.dtype == torch.float32
-    assert chol32.solve_sequential(b.float()).dtype == torch.float32
-    assert banded_matvec(band.float(), b.float()).dtype == torch.float32
-    assert rel_err(x32.double(), chol.solve(b)) < 1e-4
-    assert rel_err(chol32.solve_sequential(b.float()).double(), chol.solve(b)) < 1e-4
+def test_float32():
+    def check(kind, p):
+        band, chol = problem(kind, p, 7, 64)
+        b = torch.randn(7, 64, 3, generator=make_gen("f32", kind, p), dtype=DTYPE)
+        chol32 = BandedCholesky(band.float())
+        x32 = chol32.solve(b.float())
+        assert chol32.L.dtype == torch.float32 and x32.dtype == torch.float32
+        assert chol32.solve_sequential(b.float()).dtype == torch.float32
+        assert banded_matvec(band.float(), b.float()).dtype == torch.float32
+        assert rel_err(x32.double(), chol.solve(b)) < 1e-4
+        assert rel_err(chol32.solve_sequential(b.float()).double(), chol.solve(b)) < 1e-4
+
+    check_each(check, [dict(kind=kind, p=p) for kind, p in [("kwk", 1), ("kwk", 3), ("diagdom", 2)]])
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -386,43 +420,47 @@ def test_property_solve_matches_dense(p, n, B, R, kind, seed):
     assert rel_err(chol.solve_sequential(b), x_ref) < RTOL
 
 
-@pytest.mark.parametrize("B, n", [(512, 256), (64, 1024), (512, 1024)])
-def test_planner_metric_matches_dense_within_1e10(B, n):
+def test_planner_metric_matches_dense_within_1e10():
     """The metric the planner factors, M = KᵀWK/dt with W from eq. 29 over a random smooth σ
     profile (W in [0.01, 1]), solved for 7 joint columns, equals the dense solve within 1e-10."""
     from tgo.optim.metric import metric_band, metric_weights
 
-    gen = torch.Generator().manual_seed(B + n)
-    t = torch.linspace(0, 1, n + 2, dtype=torch.float64)
-    freq = torch.rand(B, 1, generator=gen, dtype=torch.float64) * 3 + 0.5
-    phase = torch.rand(B, 1, generator=gen, dtype=torch.float64) * 6.3
-    sigma = 0.01 + 0.3 * torch.sin(freq * 3.14159 * t + phase).pow(2)  # (B, n+2)
-    w = metric_weights(sigma, 1.0, 5.0, normalize=True, floor=0.01)
-    band = metric_band(w, n + 2)
-    b = torch.randn(B, n, 7, generator=gen, dtype=torch.float64)
-    x = BandedCholesky(band).solve(b)
-    idx = torch.tensor([0, B - 1])
-    x_ref = dense_solve(banded_to_dense(band[idx]), b[idx])
-    assert rel_err(x[idx], x_ref) < RTOL
+    def check(B, n):
+        gen = torch.Generator().manual_seed(B + n)
+        t = torch.linspace(0, 1, n + 2, dtype=torch.float64)
+        freq = torch.rand(B, 1, generator=gen, dtype=torch.float64) * 3 + 0.5
+        phase = torch.rand(B, 1, generator=gen, dtype=torch.float64) * 6.3
+        sigma = 0.01 + 0.3 * torch.sin(freq * 3.14159 * t + phase).pow(2)  # (B, n+2)
+        w = metric_weights(sigma, 1.0, 5.0, normalize=True, floor=0.01)
+        band = metric_band(w, n + 2)
+        b = torch.randn(B, n, 7, generator=gen, dtype=torch.float64)
+        x = BandedCholesky(band).solve(b)
+        idx = torch.tensor([0, B - 1])
+        x_ref = dense_solve(banded_to_dense(band[idx]), b[idx])
+        assert rel_err(x[idx], x_ref) < RTOL
+
+    check_each(check, [dict(B=B, n=n) for B, n in [(512, 256), (64, 1024), (512, 1024)]])
 
 
-@pytest.mark.parametrize("p", [1, 3])
-def test_solves_in_other_dtypes_and_after_take_reuse_the_right_operators(p):
+def test_solves_in_other_dtypes_and_after_take_reuse_the_right_operators():
     """The scans' products are kept per dtype and carried through take(): a float32 factor with
     a float64 right-hand side solves in float64 (equal to the float64 factor's solve of the same
     float32 matrix), and a taken sub-factor that already holds them solves like its parent."""
-    band, chol = problem("diagdom", p, 5, 40)
-    b = torch.randn(5, 40, 2, generator=make_gen("dtypes", p), dtype=DTYPE)
-    chol32 = BandedCholesky(band.float())
-    x32 = chol32.solve(b)  # promoted: float64 products built on first use
-    assert x32.dtype == torch.float64 and torch.float64 in chol32._ops
-    ref = BandedCholesky(band.float().double()).solve(b)
-    assert rel_err(x32, ref) < 1e-6  # the float32 factor's rounding only
-    idx = torch.tensor([4, 1])
-    sub = chol32.take(idx)
-    assert set(sub._ops) == {torch.float32, torch.float64}
-    assert torch.equal(sub.solve(b[idx]), x32[idx])
-    assert rel_err(chol.take(idx).solve(b[idx]), dense_solve(banded_to_dense(band[idx]), b[idx])) < RTOL
+    def check(p):
+        band, chol = problem("diagdom", p, 5, 40)
+        b = torch.randn(5, 40, 2, generator=make_gen("dtypes", p), dtype=DTYPE)
+        chol32 = BandedCholesky(band.float())
+        x32 = chol32.solve(b)  # promoted: float64 products built on first use
+        assert x32.dtype == torch.float64 and torch.float64 in chol32._ops
+        ref = BandedCholesky(band.float().double()).solve(b)
+        assert rel_err(x32, ref) < 1e-6  # the float32 factor's rounding only
+        idx = torch.tensor([4, 1])
+        sub = chol32.take(idx)
+        assert set(sub._ops) == {torch.float32, torch.float64}
+        assert torch.equal(sub.solve(b[idx]), x32[idx])
+        assert rel_err(chol.take(idx).solve(b[idx]), dense_solve(banded_to_dense(band[idx]), b[idx])) < RTOL
+
+    check_each(check, [dict(p=p) for p in [1, 3]])
 
 
 def test_diagonal_band_solves_like_dense():
@@ -492,55 +530,61 @@ def large_block_problem(batch, n, D, b):
 
 
 # ---------------------------------------------------------------------- solve vs dense
-@pytest.mark.parametrize("batch", BLOCK_BATCHES)
-@pytest.mark.parametrize("n", BLOCK_NS)
-@pytest.mark.parametrize("D", BLOCK_SIZES)
-@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
-def test_block_solve_matches_dense(b, D, n, batch, base):
-    band, A = random_block_band(batch, n, D, b, make_gen("block", b, D, n, batch))
-    f = torch.randn(*batch, n, D, 3, generator=make_gen("block-rhs", b, D, n, batch), dtype=DTYPE)
-    x_ref = dense_solve(A, flat(f)).reshape(f.shape)
-    chol = BlockBandedCholesky(band)
-    assert chol.ok.shape == batch and bool(chol.ok.all())
-    x = chol.solve(f)  # (..., n, D, R)
-    assert x.shape == f.shape and x.dtype == DTYPE
-    assert block_rel_err(x, x_ref) < RTOL
-    xv = chol.solve(f[..., 0])  # (..., n, D)
-    assert xv.shape == f.shape[:-1]
-    assert block_rel_err(xv[..., None], x_ref[..., :1]) < RTOL
+def test_block_solve_matches_dense(base):
+    """Every block bandwidth b, block size D, length n and batch shape."""
+    def check(b, D, n, batch):
+        band, A = random_block_band(batch, n, D, b, make_gen("block", b, D, n, batch))
+        f = torch.randn(*batch, n, D, 3, generator=make_gen("block-rhs", b, D, n, batch), dtype=DTYPE)
+        x_ref = dense_solve(A, flat(f)).reshape(f.shape)
+        chol = BlockBandedCholesky(band)
+        assert chol.ok.shape == batch and bool(chol.ok.all())
+        x = chol.solve(f)  # (..., n, D, R)
+        assert x.shape == f.shape and x.dtype == DTYPE
+        assert block_rel_err(x, x_ref) < RTOL
+        xv = chol.solve(f[..., 0])  # (..., n, D)
+        assert xv.shape == f.shape[:-1]
+        assert block_rel_err(xv[..., None], x_ref[..., :1]) < RTOL
+
+    check_each(check, [dict(b=b, D=D, n=n, batch=batch)
+                       for b in BLOCK_BANDWIDTHS for D in BLOCK_SIZES for n in BLOCK_NS for batch in BLOCK_BATCHES])
 
 
-@pytest.mark.parametrize("batch,n,D,b", BLOCK_LARGE)
-def test_block_solve_matches_dense_large(batch, n, D, b, base):
-    band, f, x_ref = large_block_problem(batch, n, D, b)
-    chol = BlockBandedCholesky(band, check=False)
-    assert bool(chol.ok.all())
-    assert block_rel_err(chol.solve(f), x_ref) < RTOL
+def test_block_solve_matches_dense_large(base):
+    def check(batch, n, D, b):
+        band, f, x_ref = large_block_problem(batch, n, D, b)
+        chol = BlockBandedCholesky(band, check=False)
+        assert bool(chol.ok.all())
+        assert block_rel_err(chol.solve(f), x_ref) < RTOL
+
+    check_each(check, [dict(batch=batch, n=n, D=D, b=b) for batch, n, D, b in BLOCK_LARGE])
 
 
-@pytest.mark.parametrize("n", (64, 1024))
-def test_block_metric_kron_identity_matches_scalar_solver(n, base):
+def test_block_metric_kron_identity_matches_scalar_solver(base):
     """The trajectory metric M ⊗ I_D (M the ill-conditioned KᵀWK/dt, cond up to ~1e8 at n = 1024)
     solved for (n, D) equals the scalar banded solve of M with D columns."""
-    B, D = 4, 7
-    mband = random_band("metric", B, n, 1, make_gen("kron", n))  # (B, 2, n)
-    band = mband[..., None, None] * torch.eye(D, dtype=DTYPE)  # (B, 2, n, D, D)
-    f = torch.randn(B, n, D, generator=make_gen("kron-rhs", n), dtype=DTYPE)
-    x = BlockBandedCholesky(band).solve(f)
-    ref = BandedCholesky(mband).solve(f)  # (B, n, D): D right-hand sides
-    assert rel_err(x, ref) < (RTOL_ILL if n >= 512 else RTOL)
+    def check(n):
+        B, D = 4, 7
+        mband = random_band("metric", B, n, 1, make_gen("kron", n))  # (B, 2, n)
+        band = mband[..., None, None] * torch.eye(D, dtype=DTYPE)  # (B, 2, n, D, D)
+        f = torch.randn(B, n, D, generator=make_gen("kron-rhs", n), dtype=DTYPE)
+        x = BlockBandedCholesky(band).solve(f)
+        ref = BandedCholesky(mband).solve(f)  # (B, n, D): D right-hand sides
+        assert rel_err(x, ref) < (RTOL_ILL if n >= 512 else RTOL)
+
+    check_each(check, [dict(n=n) for n in (64, 1024)])
 
 
-@pytest.mark.parametrize("p", (0, 1, 2, 3))
-def test_block_with_unit_blocks_equals_scalar_solver(p, base):
+def test_block_with_unit_blocks_equals_scalar_solver(base):
     """D = 1: a block band of width b = p is the scalar band of width p."""
-    for kind in ("kwk", "diagdom"):
+    def check(p, kind):
         sband = random_band(kind, 5, 37, p, make_gen("unit", kind, p))  # (B, p+1, n)
         f = torch.randn(5, 37, 2, generator=make_gen("unit-rhs", kind, p), dtype=DTYPE)
         x = BlockBandedCholesky(sband[..., None, None]).solve(f[..., None, :])  # (B, n, 1, R)
         assert x.shape == (5, 37, 1, 2)
         assert rel_err(x[..., 0, :], BandedCholesky(sband).solve(f)) < 1e-12
         assert rel_err(x[..., 0, :], dense_solve(banded_to_dense(sband), f)) < RTOL
+
+    check_each(check, [dict(p=p, kind=kind) for p in (0, 1, 2, 3) for kind in ("kwk", "diagdom")])
 
 
 def test_block_rhs_shapes_and_broadcasting(base):
@@ -569,114 +613,125 @@ def test_block_rhs_shapes_and_broadcasting(base):
 
 
 # ---------------------------------------------------------------------- storage and matvec
-@pytest.mark.parametrize("D", (1, 3))
-@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS + (3,))
-def test_block_band_storage_roundtrip(b, D):
-    g = make_gen("block-roundtrip", b, D)
-    n = 7
-    X = torch.randn(2, n * D, n * D, generator=g, dtype=DTYPE)
-    bi = torch.arange(n * D) // D  # block index of each scalar row
-    A = (X + X.mT) * ((bi[:, None] - bi[None, :]).abs() <= b)  # symmetric, block bandwidth b
-    band = block_banded_from_dense(A, D, b)
-    assert band.shape == (2, b + 1, n, D, D)
-    for k in range(b + 1):
-        for i in range(n):
-            if i >= k:
-                assert torch.equal(band[1, k, i], A[1, i * D : (i + 1) * D, (i - k) * D : (i - k + 1) * D])
-            else:
-                assert torch.equal(band[1, k, i], torch.zeros(D, D, dtype=DTYPE))
-    assert torch.equal(block_banded_to_dense(band), A)
-    assert torch.equal(block_banded_from_dense(block_banded_to_dense(band), D, b), band)
+def test_block_band_storage_roundtrip():
+    def check(b, D):
+        g = make_gen("block-roundtrip", b, D)
+        n = 7
+        X = torch.randn(2, n * D, n * D, generator=g, dtype=DTYPE)
+        bi = torch.arange(n * D) // D  # block index of each scalar row
+        A = (X + X.mT) * ((bi[:, None] - bi[None, :]).abs() <= b)  # symmetric, block bandwidth b
+        band = block_banded_from_dense(A, D, b)
+        assert band.shape == (2, b + 1, n, D, D)
+        for k in range(b + 1):
+            for i in range(n):
+                if i >= k:
+                    assert torch.equal(band[1, k, i], A[1, i * D : (i + 1) * D, (i - k) * D : (i - k + 1) * D])
+                else:
+                    assert torch.equal(band[1, k, i], torch.zeros(D, D, dtype=DTYPE))
+        assert torch.equal(block_banded_to_dense(band), A)
+        assert torch.equal(block_banded_from_dense(block_banded_to_dense(band), D, b), band)
+
+    check_each(check, [dict(b=b, D=D) for b in BLOCK_BANDWIDTHS + (3,) for D in (1, 3)])
 
 
-@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
-def test_block_helper_and_to_dense_agree(b):
+def test_block_helper_and_to_dense_agree():
     """The test's band builder and its independent dense builder describe one matrix."""
-    band, A = random_block_band((3,), 11, 2, b, make_gen("helper", b))
-    assert torch.allclose(block_banded_to_dense(band), A, rtol=0, atol=1e-13)
-    assert torch.allclose(A, A.mT, rtol=0, atol=0)
+    def check(b):
+        band, A = random_block_band((3,), 11, 2, b, make_gen("helper", b))
+        assert torch.allclose(block_banded_to_dense(band), A, rtol=0, atol=1e-13)
+        assert torch.allclose(A, A.mT, rtol=0, atol=0)
+
+    check_each(check, [dict(b=b) for b in BLOCK_BANDWIDTHS])
 
 
-@pytest.mark.parametrize("D", (1, 3))
-@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS + (3,))
-def test_block_matvec_matches_dense(b, D):
-    n = 10
-    band, A = random_block_band((3,), n, D, b, make_gen("block-mv", b, D))
-    x = torch.randn(3, n, D, 4, generator=make_gen("block-mv-x", b, D), dtype=DTYPE)
-    y = block_banded_matvec(band, x)
-    assert y.shape == x.shape
-    assert block_rel_err(y, (A @ flat(x)).reshape(x.shape)) < 1e-14
-    yv = block_banded_matvec(band, x[..., 0])  # (B, n, D)
-    assert yv.shape == x.shape[:-1]
-    assert block_rel_err(yv[..., None], (A @ flat(x[..., :1])).reshape(*yv.shape, 1)) < 1e-14
-    y0 = block_banded_matvec(band[0], x)  # unbatched band, batched x
-    assert block_rel_err(y0, (A[0] @ flat(x)).reshape(x.shape)) < 1e-14
+def test_block_matvec_matches_dense():
+    def check(b, D):
+        n = 10
+        band, A = random_block_band((3,), n, D, b, make_gen("block-mv", b, D))
+        x = torch.randn(3, n, D, 4, generator=make_gen("block-mv-x", b, D), dtype=DTYPE)
+        y = block_banded_matvec(band, x)
+        assert y.shape == x.shape
+        assert block_rel_err(y, (A @ flat(x)).reshape(x.shape)) < 1e-14
+        yv = block_banded_matvec(band, x[..., 0])  # (B, n, D)
+        assert yv.shape == x.shape[:-1]
+        assert block_rel_err(yv[..., None], (A @ flat(x[..., :1])).reshape(*yv.shape, 1)) < 1e-14
+        y0 = block_banded_matvec(band[0], x)  # unbatched band, batched x
+        assert block_rel_err(y0, (A[0] @ flat(x)).reshape(x.shape)) < 1e-14
+
+    check_each(check, [dict(b=b, D=D) for b in BLOCK_BANDWIDTHS + (3,) for D in (1, 3)])
 
 
-@pytest.mark.parametrize("b", (1, 2, 3))
-def test_block_unused_entries_ignored(b, base):
-    n, D = 6, 2
-    band, A = random_block_band((2,), n, D, b, make_gen("junk", b))
-    f = torch.randn(2, n, D, 1, generator=make_gen("junk-rhs", b), dtype=DTYPE)
-    junk = band.clone()
-    for k in range(1, b + 1):
-        junk[..., k, : min(k, n), :, :] = float("nan") if k == 1 else 1e6  # entries i < k do not exist
-    chol = BlockBandedCholesky(junk)
-    assert bool(chol.ok.all())
-    assert block_rel_err(chol.solve(f), dense_solve(A, flat(f)).reshape(f.shape)) < RTOL
-    assert torch.equal(block_banded_to_dense(junk), block_banded_to_dense(band))
-    assert torch.equal(block_banded_matvec(junk, f), block_banded_matvec(band, f))
+def test_block_unused_entries_ignored(base):
+    def check(b):
+        n, D = 6, 2
+        band, A = random_block_band((2,), n, D, b, make_gen("junk", b))
+        f = torch.randn(2, n, D, 1, generator=make_gen("junk-rhs", b), dtype=DTYPE)
+        junk = band.clone()
+        for k in range(1, b + 1):
+            junk[..., k, : min(k, n), :, :] = float("nan") if k == 1 else 1e6  # entries i < k do not exist
+        chol = BlockBandedCholesky(junk)
+        assert bool(chol.ok.all())
+        assert block_rel_err(chol.solve(f), dense_solve(A, flat(f)).reshape(f.shape)) < RTOL
+        assert torch.equal(block_banded_to_dense(junk), block_banded_to_dense(band))
+        assert torch.equal(block_banded_matvec(junk, f), block_banded_matvec(band, f))
+
+    check_each(check, [dict(b=b) for b in (1, 2, 3)])
 
 
 # ---------------------------------------------------------------------- not SPD, not finite
-@pytest.mark.parametrize(
-    "b,D,n,row", [(0, 3, 17, 5), (1, 3, 17, 5), (1, 7, 64, 40), (2, 2, 17, 9), (2, 3, 17, 0), (1, 2, 5, 4)]
-)
-def test_block_not_spd_raises_naming_batch_and_row(b, D, n, row, base):
-    band, _ = random_block_band((4,), n, D, b, make_gen("nspd", b, D, n))
-    bad = band.clone()
-    bad[2, 0, row] = -torch.eye(D, dtype=DTYPE)  # e_rowᵀ A e_row < 0
-    with pytest.raises(ValueError, match=rf"not symmetric positive definite: .* batch index \(2,\), block row {row}$"):
-        BlockBandedCholesky(bad)
-    grid = bad.reshape(2, 2, *bad.shape[1:])  # element 2 is (1, 0) of a (2, 2) batch
-    with pytest.raises(ValueError, match=rf"batch index \(1, 0\), block row {row}$"):
-        BlockBandedCholesky(grid, check=True)
-    one = bad[2]
-    with pytest.raises(ValueError, match=rf"batch index \(\), block row {row}$"):
-        BlockBandedCholesky(one)
-
-
-@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
-def test_block_check_false_flags_exactly_the_bad_elements(b, base):
-    n, D = 17, 3
-    band, A = random_block_band((6,), n, D, b, make_gen("flags", b))
-    f = torch.randn(6, n, D, 2, generator=make_gen("flags-rhs", b), dtype=DTYPE)
-    bad = band.clone()
-    bad[1, 0, 3] = -torch.eye(D, dtype=DTYPE)  # indefinite
-    bad[4, 0, n - 1, 0, 0] = -50.0  # a negative diagonal entry in the last block row
-    if b > 0:
-        bad[5, 1, 8] = 1e3 * torch.ones(D, D, dtype=DTYPE)  # a coupling far larger than the diagonal
-    chol = BlockBandedCholesky(bad, check=False)  # must not raise
-    expected = torch.tensor([True, False, True, True, False, b == 0])
-    assert torch.equal(chol.ok, expected)
-    good = expected.nonzero()[:, 0]
-    x = chol.solve(f)
-    assert block_rel_err(x[good], dense_solve(A[good], flat(f[good])).reshape(f[good].shape)) < RTOL
-    with pytest.raises(ValueError, match=r"batch index \(1,\), block row 3$"):
-        BlockBandedCholesky(bad)
-
-
-@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
-def test_block_non_finite_input(b, base):
-    n, D = 9, 2
-    band, _ = random_block_band((3,), n, D, b, make_gen("nonfinite", b))
-    for k, value in ((b, float("nan")), (b, float("inf")), (0, float("inf"))):
+def test_block_not_spd_raises_naming_batch_and_row(base):
+    def check(b, D, n, row):
+        band, _ = random_block_band((4,), n, D, b, make_gen("nspd", b, D, n))
         bad = band.clone()
-        bad[1, k, 6, 1, 1] = value  # A_{6, 6-k}; k = 0: a diagonal entry (Cholesky passes +inf there)
-        chol = BlockBandedCholesky(bad, check=False)
-        assert torch.equal(chol.ok, torch.tensor([True, False, True]))
-        with pytest.raises(ValueError, match=r"non-finite entries at batch index \(1,\), block row 6$"):
+        bad[2, 0, row] = -torch.eye(D, dtype=DTYPE)  # e_rowᵀ A e_row < 0
+        with pytest.raises(ValueError, match=rf"not symmetric positive definite: .* batch index \(2,\), block row {row}$"):
             BlockBandedCholesky(bad)
+        grid = bad.reshape(2, 2, *bad.shape[1:])  # element 2 is (1, 0) of a (2, 2) batch
+        with pytest.raises(ValueError, match=rf"batch index \(1, 0\), block row {row}$"):
+            BlockBandedCholesky(grid, check=True)
+        one = bad[2]
+        with pytest.raises(ValueError, match=rf"batch index \(\), block row {row}$"):
+            BlockBandedCholesky(one)
+
+    check_each(check, [dict(b=b, D=D, n=n, row=row) for b, D, n, row in
+                       [(0, 3, 17, 5), (1, 3, 17, 5), (1, 7, 64, 40), (2, 2, 17, 9), (2, 3, 17, 0), (1, 2, 5, 4)]])
+
+
+def test_block_check_false_flags_exactly_the_bad_elements(base):
+    def check(b):
+        n, D = 17, 3
+        band, A = random_block_band((6,), n, D, b, make_gen("flags", b))
+        f = torch.randn(6, n, D, 2, generator=make_gen("flags-rhs", b), dtype=DTYPE)
+        bad = band.clone()
+        bad[1, 0, 3] = -torch.eye(D, dtype=DTYPE)  # indefinite
+        bad[4, 0, n - 1, 0, 0] = -50.0  # a negative diagonal entry in the last block row
+        if b > 0:
+            bad[5, 1, 8] = 1e3 * torch.ones(D, D, dtype=DTYPE)  # a coupling far larger than the diagonal
+        chol = BlockBandedCholesky(bad, check=False)  # must not raise
+        expected = torch.tensor([True, False, True, True, False, b == 0])
+        assert torch.equal(chol.ok, expected)
+        good = expected.nonzero()[:, 0]
+        x = chol.solve(f)
+        assert block_rel_err(x[good], dense_solve(A[good], flat(f[good])).reshape(f[good].shape)) < RTOL
+        with pytest.raises(ValueError, match=r"batch index \(1,\), block row 3$"):
+            BlockBandedCholesky(bad)
+
+    check_each(check, [dict(b=b) for b in BLOCK_BANDWIDTHS])
+
+
+def test_block_non_finite_input(base):
+    def check(b):
+        n, D = 9, 2
+        band, _ = random_block_band((3,), n, D, b, make_gen("nonfinite", b))
+        for k, value in ((b, float("nan")), (b, float("inf")), (0, float("inf"))):
+            bad = band.clone()
+            bad[1, k, 6, 1, 1] = value  # A_{6, 6-k}; k = 0: a diagonal entry (Cholesky passes +inf there)
+            chol = BlockBandedCholesky(bad, check=False)
+            assert torch.equal(chol.ok, torch.tensor([True, False, True])), (k, value)
+            with pytest.raises(ValueError, match=r"non-finite entries at batch index \(1,\), block row 6$"):
+                BlockBandedCholesky(bad)
+
+    check_each(check, [dict(b=b) for b in BLOCK_BANDWIDTHS])
 
 
 def test_block_bad_shapes_raise():
@@ -696,40 +751,44 @@ def test_block_bad_shapes_raise():
 
 
 # ---------------------------------------------------------------------- dtype, take, device
-@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
-def test_block_float32_close_to_float64(b, base):
-    n, D = 40, 7
-    band, _ = random_block_band((5,), n, D, b, make_gen("f32", b), rank=D, shift=1.0)
-    f = torch.randn(5, n, D, 2, generator=make_gen("f32-rhs", b), dtype=DTYPE)
-    x64 = BlockBandedCholesky(band).solve(f)
-    chol32 = BlockBandedCholesky(band.float())
-    x32 = chol32.solve(f.float())
-    assert x32.dtype == torch.float32 and bool(chol32.ok.all())
-    assert block_rel_err(x32.double(), x64) < 1e-4
-    mixed = chol32.solve(f)  # float32 factors, float64 right-hand side: solved in float64
-    assert mixed.dtype == torch.float64 and block_rel_err(mixed, x64) < 1e-4
-    assert block_banded_matvec(band.float(), x32).dtype == torch.float32
+def test_block_float32_close_to_float64(base):
+    def check(b):
+        n, D = 40, 7
+        band, _ = random_block_band((5,), n, D, b, make_gen("f32", b), rank=D, shift=1.0)
+        f = torch.randn(5, n, D, 2, generator=make_gen("f32-rhs", b), dtype=DTYPE)
+        x64 = BlockBandedCholesky(band).solve(f)
+        chol32 = BlockBandedCholesky(band.float())
+        x32 = chol32.solve(f.float())
+        assert x32.dtype == torch.float32 and bool(chol32.ok.all())
+        assert block_rel_err(x32.double(), x64) < 1e-4
+        mixed = chol32.solve(f)  # float32 factors, float64 right-hand side: solved in float64
+        assert mixed.dtype == torch.float64 and block_rel_err(mixed, x64) < 1e-4
+        assert block_banded_matvec(band.float(), x32).dtype == torch.float32
+
+    check_each(check, [dict(b=b) for b in BLOCK_BANDWIDTHS])
 
 
-@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
-def test_block_take_equals_refactoring(b, base):
-    n, D = 21, 3
-    band, A = random_block_band((6,), n, D, b, make_gen("take", b))
-    f = torch.randn(6, n, D, 2, generator=make_gen("take-rhs", b), dtype=DTYPE)
-    bad = band.clone()
-    bad[4, 0, 2] = -torch.eye(D, dtype=DTYPE)
-    chol = BlockBandedCholesky(bad, check=False)
-    idx = torch.tensor([5, 0, 4, 2])
-    sub = chol.take(idx)
-    assert torch.equal(sub.ok, torch.tensor([True, True, False, True]))
-    again = BlockBandedCholesky(bad[idx], check=False)
-    assert torch.equal(again.ok, sub.ok)
-    keep = torch.tensor([0, 1, 3])
-    x_sub = sub.solve(f[idx])
-    assert block_rel_err(x_sub[keep], again.solve(f[idx])[keep]) < 1e-14
-    assert block_rel_err(x_sub[keep], dense_solve(A[idx][keep], flat(f[idx][keep])).reshape(-1, n, D, 2)) < RTOL
-    chol.solve(f.float())  # factors in another dtype are carried through take() as well
-    assert sub.solve(f[idx].float()).dtype == torch.float64
+def test_block_take_equals_refactoring(base):
+    def check(b):
+        n, D = 21, 3
+        band, A = random_block_band((6,), n, D, b, make_gen("take", b))
+        f = torch.randn(6, n, D, 2, generator=make_gen("take-rhs", b), dtype=DTYPE)
+        bad = band.clone()
+        bad[4, 0, 2] = -torch.eye(D, dtype=DTYPE)
+        chol = BlockBandedCholesky(bad, check=False)
+        idx = torch.tensor([5, 0, 4, 2])
+        sub = chol.take(idx)
+        assert torch.equal(sub.ok, torch.tensor([True, True, False, True]))
+        again = BlockBandedCholesky(bad[idx], check=False)
+        assert torch.equal(again.ok, sub.ok)
+        keep = torch.tensor([0, 1, 3])
+        x_sub = sub.solve(f[idx])
+        assert block_rel_err(x_sub[keep], again.solve(f[idx])[keep]) < 1e-14
+        assert block_rel_err(x_sub[keep], dense_solve(A[idx][keep], flat(f[idx][keep])).reshape(-1, n, D, 2)) < RTOL
+        chol.solve(f.float())  # factors in another dtype are carried through take() as well
+        assert sub.solve(f[idx].float()).dtype == torch.float64
+
+    check_each(check, [dict(b=b) for b in BLOCK_BANDWIDTHS])
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -745,16 +804,18 @@ def test_block_device_follows_inputs(device, base):
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
-@pytest.mark.parametrize("b", BLOCK_BANDWIDTHS)
-def test_block_factor_and_solve_do_not_synchronize_on_cuda(b, base):
-    band, _ = random_block_band((8,), 50, 7, b, make_gen("sync", b))
-    band, f = band.cuda(), torch.randn(8, 50, 7, device="cuda", dtype=DTYPE)
-    BlockBandedCholesky(band, check=False).solve(f)  # warm-up: builds and caches the layout
-    torch.cuda.synchronize()
-    torch.cuda.set_sync_debug_mode("error")
-    try:
-        chol = BlockBandedCholesky(band, check=False)
-        x = chol.solve(f)
-    finally:
-        torch.cuda.set_sync_debug_mode("default")
-    assert bool(chol.ok.all()) and torch.isfinite(x).all()
+def test_block_factor_and_solve_do_not_synchronize_on_cuda(base):
+    def check(b):
+        band, _ = random_block_band((8,), 50, 7, b, make_gen("sync", b))
+        band, f = band.cuda(), torch.randn(8, 50, 7, device="cuda", dtype=DTYPE)
+        BlockBandedCholesky(band, check=False).solve(f)  # warm-up: builds and caches the layout
+        torch.cuda.synchronize()
+        torch.cuda.set_sync_debug_mode("error")
+        try:
+            chol = BlockBandedCholesky(band, check=False)
+            x = chol.solve(f)
+        finally:
+            torch.cuda.set_sync_debug_mode("default")
+        assert bool(chol.ok.all()) and torch.isfinite(x).all()
+
+    check_each(check, [dict(b=b) for b in BLOCK_BANDWIDTHS])

@@ -26,7 +26,7 @@ def test_pk_path_robot_matches_tgo_kinematics():
     robot = tgo.Robot.builtin("panda")
     pk_robot = PkPathRobot(robot)
     q = robot.lower + (robot.upper - robot.lower) * torch.rand(20, 7, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
-    a, b = robot.kinematics(q), pk_robot.kinematics(q)
+    a, b = robot.kinematic_state(q), pk_robot.kinematic_state(q)
     assert (a.positions - b.positions).abs().max() < 1e-6
     g = torch.randn(a.positions.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
     va, vb = a.vjp(g), b.vjp(g)

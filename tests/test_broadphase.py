@@ -10,7 +10,6 @@ import torch
 
 import tgo
 from tgo.scene import broadphase
-from tgo.optim import evaluation as evaluation_module
 
 from common import PLANAR_WEIGHTS, planar_guide
 
@@ -137,9 +136,9 @@ def test_the_grid_search_is_one_graph():
     scene = tgo.Scene.spheres(centers, torch.full((3000,), 0.01, dtype=torch.float64))
     planner = tgo.Planner(robot, tgo.PlannerConfig(method="chomp", weights=PLANAR_WEIGHTS))
     init = guide.mean_q.clone()
-    lam = planner._weights(None, 1, init)
+    lam = planner.term_weights(None, 1, init)
     terms = planner.build_terms(scene, guide, init, lam)
     assert "cell_slots" in terms[1].scene.primitives["sphere"]
-    ex = torch._dynamo.explain(evaluation_module._evaluate)(planner, init, terms, lam, 2)
+    ex = torch._dynamo.explain(tgo.Planner.evaluate)(planner, init, terms, lam, 2)
     assert ex.graph_break_count == 0, [b.reason for b in ex.break_reasons]
     assert ex.graph_count == 1

@@ -93,7 +93,7 @@ def test_plan_writes_every_output(tmp_path, capsys):
     import torch
 
     scene = tgo.Scene.spheres(torch.tensor([[1.1, 0.5]], dtype=torch.float64), torch.tensor([0.1], dtype=torch.float64))
-    free, clearance = tgo.scene.collision_check(robot, scene, torch.as_tensor(q)[None])
+    free, clearance = tgo.collision_check(robot, scene, torch.as_tensor(q)[None])
     assert bool(free[0]) and abs(float(clearance[0]) - m["min_clearance_m"]) < 1e-12
     info = read_recording(out / "plan.rrd")
     for entity in ("world/demos/0", "world/distribution/covariance", "world/scene/sphere", "world/paths/tgo", "costs/tgo/total",
@@ -183,6 +183,26 @@ def test_millimetre_point_cloud_is_refused_unless_units_given(tmp_path, capsys):
     code, _, stderr = run(["plan", *PLANAR, "--point-cloud", cloud, "--units", "mm", "--iterations", 3, "--out", out, "--quiet"], capsys)
     assert "millimetres" not in stderr
     assert json.loads((out / "metrics.json").read_text())["obstacles"]["sphere"] >= 1
+
+
+def test_a_context_outside_the_demonstrated_range_is_reported_once(tmp_path, capsys):
+    """The CLI reports an extrapolating context among its warnings (stderr and metrics.json),
+    once: the library's warning of the same finding is not repeated."""
+    import warnings
+
+    demos = tgo.Demonstrations.load(tgo.data_path("planar_demos.npz"))
+    contexts = np.linspace(0.0, 1.0, demos.num_demos)[:, None]  # a 1-D context per demonstration
+    path = tgo.Demonstrations(demos.trajectories, contexts=contexts).save(tmp_path / "with_context.npz")
+    out = tmp_path / "run"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        code, _, stderr = run(["plan", "--robot", "planar3", "--demos", path, "--context", 3.0, "--iterations", 2,
+                               "--out", out, "--quiet"], capsys)
+    assert code == cli.EXIT_OK, stderr
+    assert stderr.count("outside the demonstrated range [0..1]") == 1, stderr
+    assert not [w for w in caught if "demonstrated range" in str(w.message)]
+    m = json.loads((out / "metrics.json").read_text())
+    assert sum("outside the demonstrated range" in w for w in m["warnings"]) == 1
 
 
 def test_start_and_goal_overrides_are_the_plans_ends(tmp_path, capsys):
@@ -326,7 +346,7 @@ def test_multiple_seeds(tmp_path, capsys):
     with np.load(out / "trajectory.npz") as f:
         q = torch.as_tensor(f["q"])[None]
     scene = tgo.Scene.spheres(torch.tensor([[x, y]], dtype=torch.float64), torch.tensor([0.05], dtype=torch.float64))
-    free, clearance = tgo.scene.collision_check(robot, scene, q)
+    free, clearance = tgo.collision_check(robot, scene, q)
     assert bool(free[0]) == m["collision_free"] and float(clearance[0]) == pytest.approx(m["min_clearance_m"], abs=1e-12)
     np.testing.assert_allclose(q[0, [0, -1]].numpy(), mean[[0, -1]].numpy(), atol=1e-12)
 

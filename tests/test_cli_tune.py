@@ -9,7 +9,6 @@ budgets are tiny (what is checked is the plumbing, not the quality of the tuning
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest

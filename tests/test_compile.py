@@ -34,10 +34,10 @@ def _panda(B=2, obstacles=5, **config):
 
 def _explain(planner, init, scene, guide, order):
     B = init.shape[0]
-    lam = planner._weights(None, B, init)
+    lam = planner.term_weights(None, B, init)
     terms = planner.build_terms(scene, guide, init, lam)
     traj = init + 0.01 * torch.sin(torch.arange(init.numel(), dtype=init.dtype)).reshape(init.shape)
-    return torch._dynamo.explain(evaluation_module._evaluate)(planner, traj, terms, lam, order)
+    return torch._dynamo.explain(tgo.Planner.evaluate)(planner, traj, terms, lam, order)
 
 
 @pytest.mark.parametrize("order", [0, 1, 2])
@@ -46,7 +46,7 @@ def test_the_evaluation_is_one_graph(case, order):
     if case == "planar_tgo":
         args = _planar()
     elif case == "planar_chomp_functional":
-        args = _planar("chomp", gradient="functional")
+        args = _planar("chomp", step="covariant", gradient="functional")
     elif case == "panda_chomp":
         args = _panda()
     else:  # enough obstacle spheres for the point-cloud search (tgo.scene.signed_distance.EXACT_SPHERES)
@@ -139,9 +139,9 @@ def test_compiled_evaluation_equals_eager(case, order):
     traj = init.expand(B, -1, -1) + 0.02 * torch.randn(B, *init.shape[1:], dtype=init.dtype,
                                                        generator=torch.Generator().manual_seed(0))
     traj[:, 0], traj[:, -1] = init[:, 0], init[:, -1]
-    lam = planner._weights(None, B, traj)
+    lam = planner.term_weights(None, B, traj)
     terms = planner.build_terms(scene, guide, traj, lam)
-    fn = evaluation_module.compiled_evaluation(planner, "cpu")
+    fn = evaluation_module.compiled_evaluation(tgo.Planner.evaluate, planner.compile_key(), planner.robot, "cpu")
     ref = planner.evaluate(traj, terms, lam, order)
     for sub in (traj, traj[:2]):  # a second batch size: reused (dynamic), not wrong
         n = sub.shape[0]

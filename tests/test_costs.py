@@ -32,7 +32,7 @@ def interior(g):
 def test_smoothness_gradient_exact(B):
     traj = smooth_trajectory(40, B) + 0.05 * torch.randn(B, 40, 3, generator=generator(), dtype=torch.float64)
     cost = tgo.SmoothnessCost()
-    g = cost.functional_gradient(traj)
+    g = cost.grad(traj)
     assert g.shape == (B, 40, 3)
     assert rel_err(interior(g), interior(autograd_gradient(cost, traj))) <= 1e-8
     assert torch.all(g[:, 0] == 0) and torch.all(g[:, -1] == 0)
@@ -52,7 +52,7 @@ def test_smoothness_matches_dense_K_formulation():
     r = K @ traj[0, 1:-1] + e
     cost = tgo.SmoothnessCost()
     assert torch.allclose(cost(traj)[0], 0.5 * r.pow(2).sum() / dt, rtol=1e-12)
-    assert torch.allclose(cost.functional_gradient(traj)[0, 1:-1], K.T @ r / dt, rtol=1e-12)
+    assert torch.allclose(cost.grad(traj)[0, 1:-1], K.T @ r / dt, rtol=1e-12)
 
 
 @pytest.mark.parametrize("B", BATCH_SIZES)
@@ -64,7 +64,7 @@ def test_demonstration_gradient_exact(robot, B):
     A = torch.randn(B, 30, 2, 2, generator=gen, dtype=torch.float64)
     prec = A @ A.transpose(-1, -2) + 0.5 * torch.eye(2, dtype=torch.float64)
     cost = tgo.DemonstrationCost(robot, mean, prec)
-    assert rel_err(interior(cost.functional_gradient(traj)), interior(autograd_gradient(cost, traj))) <= 1e-8
+    assert rel_err(interior(cost.grad(traj)), interior(autograd_gradient(cost, traj))) <= 1e-8
 
 
 def test_local_collision_cost_is_continuous_and_grows_with_penetration():
@@ -91,7 +91,7 @@ def obstacle_case(robot, N, subsamples, gradient="functional"):
     centre = x[0, N // 2] + torch.tensor([0.1, 0.1], dtype=torch.float64)
     scene = tgo.Scene.spheres(centre[None], torch.tensor([0.1], dtype=torch.float64))
     cost = tgo.ObstacleCost(robot, scene, margin=0.03, subsamples=subsamples, gradient=gradient)
-    xb, _ = robot.body_spheres(traj)
+    xb, _ = robot.sphere_centers(traj)
     d = scene.signed_distance(xb)[0] - robot.body_radii
     assert d[:, 0].min() > 0.03 and d[:, -1].min() > 0.03 and d.min() < 0  # penetrates mid-motion
     return cost, traj
@@ -103,7 +103,7 @@ def test_obstacle_gradient_converges_with_resolution(robot, subsamples):
     errors = []
     for N in (50, 100, 200):
         cost, traj = obstacle_case(robot, N, subsamples)
-        errors.append(rel_err(interior(cost.functional_gradient(traj)), interior(autograd_gradient(cost, traj))))
+        errors.append(rel_err(interior(cost.grad(traj)), interior(autograd_gradient(cost, traj))))
     assert errors[0] > errors[1] > errors[2], errors
     assert errors[2] < 0.02, errors
 
@@ -122,7 +122,7 @@ def test_obstacle_margin_tensor_and_cost_value(robot):
 def test_manipulability_gradient_in_null_space(robot):
     traj = smooth_trajectory(25, 3)
     cost = tgo.ManipulabilityCost(robot, gradient="functional")
-    g = cost.functional_gradient(traj)
+    g = cost.grad(traj)
     _, J = robot.end_effector(traj)
     Jg = (J @ g[..., None]).squeeze(-1)
     assert g.norm() > 1e-3  # the planar arm is redundant: a null space exists
@@ -180,16 +180,16 @@ def test_exact_obstacle_gradient_equals_autograd(robots, name, subsamples):
     where start and goal lie within the margin (there eq. 17 is off by O(1/Δ))."""
     robot = robots[name]
     traj = random_trajectory(robot, 3, 16)
-    pos = robot.kinematics(traj).positions  # (B, N, K, P)
+    pos = robot.kinematic_state(traj).positions  # (B, N, K, P)
     centres = torch.stack([pos[:, 8, 0], pos[:, 0, 2]], 1) + 0.03  # one mid-motion, one at the start
     scene = tgo.Scene.spheres(centres, torch.full((3, 2), 0.08, dtype=torch.float64))
     cost = tgo.ObstacleCost(robot, scene, margin=0.1, subsamples=subsamples, gradient="exact")
-    exact, ref = cost.functional_gradient(traj), autograd_gradient(cost, traj)
+    exact, ref = cost.grad(traj), autograd_gradient(cost, traj)
     assert cost(traj).min() > 0
     assert rel_err(interior(exact), interior(ref)) < 1e-12
     functional = tgo.ObstacleCost(robot, scene, margin=0.1, subsamples=subsamples, gradient="functional")
     assert torch.equal(functional(traj), cost(traj))  # same cost, only the gradient differs
-    assert rel_err(interior(functional.functional_gradient(traj)), interior(ref)) > 1e-3
+    assert rel_err(interior(functional.grad(traj)), interior(ref)) > 1e-3
 
 
 def test_exact_obstacle_gradient_converges_to_the_functional_gradient(robot):
@@ -198,7 +198,7 @@ def test_exact_obstacle_gradient_converges_to_the_functional_gradient(robot):
     for N in (50, 100, 200):
         cost, traj = obstacle_case(robot, N, 1)
         exact = tgo.ObstacleCost(robot, cost.scene, cost.margin, 1, gradient="exact")
-        diffs.append(rel_err(interior(exact.functional_gradient(traj)), interior(cost.functional_gradient(traj))))
+        diffs.append(rel_err(interior(exact.grad(traj)), interior(cost.grad(traj))))
     assert diffs[0] > diffs[1] > diffs[2], diffs
 
 
@@ -210,7 +210,7 @@ def test_manipulability_analytic_gradient_equals_autograd(robots, name):
 
     robot = robots[name]
     traj = random_trajectory(robot, 2, 7, seed=3)
-    man, dman, J = manipulability(robot.kinematics(traj))
+    man, dman, J = manipulability(robot.kinematic_state(traj))
     q = traj.clone().requires_grad_(True)
     _, Jq = robot.end_effector(q)
     ref_man = torch.sqrt(torch.linalg.det(Jq @ Jq.transpose(-1, -2)).clamp_min(0) + 1e-12)
@@ -219,8 +219,8 @@ def test_manipulability_analytic_gradient_equals_autograd(robots, name):
     assert torch.equal(J, Jq.detach())
     assert ref.norm() > 1e-3
     assert rel_err(dman, ref) < 1e-12
-    analytic = tgo.ManipulabilityCost(robot).functional_gradient(traj)
-    auto = tgo.ManipulabilityCost(robot, gradient="autograd").functional_gradient(traj)
+    analytic = tgo.ManipulabilityCost(robot).grad(traj)
+    auto = tgo.ManipulabilityCost(robot, gradient="autograd").grad(traj)
     assert rel_err(analytic, auto) < 1e-12
 
 
@@ -242,3 +242,19 @@ def test_unknown_gradient_modes_are_errors(robot):
         tgo.ObstacleCost(robot, scene, 0.03, 1, gradient="fd")
     with pytest.raises(ValueError, match=r"expected gradient in \['exact', 'functional', 'autograd'\]"):
         tgo.ManipulabilityCost(robot, gradient="fd")
+
+
+@pytest.mark.parametrize("margin", [0.0, -0.05, float("nan"), float("inf"), "tensor"])
+def test_obstacle_margin_must_be_positive_and_finite(robot, margin):
+    """A margin of 0 would divide by zero in eq. 16 (NaN cost); a negative one has no meaning."""
+    scene = tgo.Scene.spheres(torch.tensor([[1.0, 0.0]], dtype=torch.float64), torch.tensor([0.1], dtype=torch.float64))
+    if margin == "tensor":  # per waypoint and body sphere, one of them zero
+        margin = torch.full((1, 8, robot.num_body_spheres), 0.05, dtype=torch.float64)
+        margin[0, 3, 5] = 0.0
+        shown = "a smallest margin of 0.0"
+    else:
+        shown = str(margin)
+    with pytest.raises(ValueError, match=rf"obstacle cost: expected margin > 0 \(m, finite\), got {shown}"):
+        tgo.ObstacleCost(robot, scene, margin, 1)
+    cost = tgo.ObstacleCost(robot, scene, 1e-3, 1)  # a small positive margin is fine
+    assert torch.isfinite(cost(torch.zeros(1, 8, 3, dtype=torch.float64))).all()

@@ -16,8 +16,8 @@ def test_kinematics_and_vjp_on_cuda_equal_cpu():
     robot = tgo.Robot.builtin("panda")
     q = robot.lower + (robot.upper - robot.lower) * torch.rand(500, 7, dtype=torch.float64)
     g = torch.randn(500, robot.num_body_spheres + 1, 3, dtype=torch.float64)
-    cpu = robot.kinematics(q)
-    gpu = robot.kinematics(q.cuda())
+    cpu = robot.kinematic_state(q)
+    gpu = robot.kinematic_state(q.cuda())
     assert gpu.positions.is_cuda
     assert torch.allclose(gpu.positions.cpu(), cpu.positions, atol=1e-12)
     assert torch.allclose(gpu.vjp(g.cuda()).cpu(), cpu.vjp(g), atol=1e-10)
@@ -39,7 +39,8 @@ def test_planar_plan_on_cuda_equals_cpu(gradient, trials):
 
     data = AvoidanceSet.load(tgo.data_path("planar_avoidance.npz"))
     robot = tgo.Robot.builtin(data.robot)
-    planner = tgo.Planner(robot, data.planner_config(gradient=gradient, iterations=15, trials_per_round=trials))
+    step = "covariant" if gradient == "functional" else None  # the functional gradient is the covariant step's
+    planner = tgo.Planner(robot, data.planner_config(step=step, gradient=gradient, iterations=15, trials_per_round=trials))
     res = {}
     for dev in ("cpu", "cuda"):
         guide = data.guide(robot, device=dev)
@@ -74,9 +75,9 @@ def test_compiled_evaluation_on_cuda_equals_eager_across_replays():
     planner = tgo.Planner(robot, tgo.PlannerConfig(weights=PLANAR_WEIGHTS))
     init = guide.mean_q.expand(3, -1, -1).clone()
     init[:, 1:-1] += 0.02 * torch.randn_like(init[:, 1:-1])
-    lam = planner._weights(None, 3, init)
+    lam = planner.term_weights(None, 3, init)
     terms = planner.build_terms(scene, guide, init, lam)
-    fn = compiled_evaluation(planner, "cuda")
+    fn = compiled_evaluation(tgo.Planner.evaluate, planner.compile_key(), planner.robot, "cuda")
     ref = planner.evaluate(init, terms, lam, 2)
     first = fn(planner, init, terms, lam, 2)
     second = fn(planner, init * 1.0001, terms, lam, 2)  # a replay must not overwrite `first`

@@ -47,7 +47,7 @@ def test_fk_equals_tgo_kinematics(robots, name):
     arm = ArmModel(robot)
     q = random_q(robot, 24).reshape(4, 6, robot.dof)
     hand, body = arm.points(q)
-    positions = robot.kinematics(q).positions  # (4, 6, 1 + U, P)
+    positions = robot.kinematic_state(q).positions  # (4, 6, 1 + U, P)
     assert hand.shape == positions[..., 0, :].shape and body.shape == positions[..., 1:, :].shape
     assert (hand - positions[..., 0, :]).abs().max() <= 1e-9
     assert (body - positions[..., 1:, :]).abs().max() <= 1e-9
@@ -144,9 +144,9 @@ def test_module_imports_no_tgo_planner_code():
 
 def test_import_checker_sees_relative_imports(tmp_path):
     src = tmp_path / "m.py"
-    src.write_text("from ..planner import Planner\nfrom .. import scene\nimport tgo.optim.costs\n")
+    src.write_text("from ..optim.planner import Planner\nfrom .. import scene\nimport tgo.optim.costs\n")
     modules = _imported_modules(src, "tgo.experiments")
-    assert {"tgo.optim.planner", "tgo.scene.scene", "tgo.optim.costs"} <= modules
+    assert {"tgo.optim.planner", "tgo.scene", "tgo.optim.costs"} <= modules
 
 
 # ---------------------------------------------------------------------------- shipped data

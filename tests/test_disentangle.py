@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -18,11 +19,12 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
 from omegaconf.errors import ConfigAttributeError, ValidationError
 
 import tgo
-from tgo.experiments.disentangle.experiment import DemonstrationModel, fit_model, run
+from tgo.experiments.disentangle.demos import DemonstrationModel
+from tgo.experiments.disentangle.experiment import fit_model, run
 from tgo.experiments.disentangle.demos import (CAN_HEIGHT, DEMO_HOME, LOOP_CLEARANCE, LOOP_RADIUS, demo_task_path, load_demos,
                                                make_demos, track_poses)
 from tgo.experiments.disentangle.scenes import build_scene, estimate_can_position, load_scene_files
-from tgo.experiments.metrics import phase_masks, winding_turns
+from tgo.experiments.disentangle.task import phase_masks, winding_turns
 from tgo.experiments.disentangle.config import register
 from tgo.viz.blueprint import read_blueprint
 from tgo.viz.recording import read_recording
@@ -58,6 +60,17 @@ def model(demos, panda):
 def composed(overrides):
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         return compose("disentangle", overrides=overrides)
+
+
+@pytest.mark.parametrize("overrides, folder", [([], "mid_tgo"), (["panda_scene=end", "planner=chomp"], "end_chomp")])
+def test_run_folder_is_named_scene_planner_time(overrides, folder):
+    """The run folder is outputs/disentangle/<scene>_<planner>_<time> (the choices' names, not
+    their Enum reprs); a sweep's subfolders are named by the overrides."""
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose("disentangle", overrides=overrides, return_hydra_config=True)
+        run_dir, subdir = cfg.hydra.run.dir, cfg.hydra.sweep.subdir
+    assert re.fullmatch(rf"outputs/disentangle/{folder}_\d{{8}}-\d{{6}}", run_dir), run_dir
+    assert subdir == ",".join(sorted(overrides)), subdir
 
 
 def test_shipped_demonstrations(demos, panda):
@@ -159,11 +172,11 @@ def test_shipped_scenes(panda, model):
         d, _ = sd.scene.signed_distance(torch.as_tensor(np.concatenate([can, obs]))[None])
         assert (d <= 0).all()  # the sphere sets cover the clouds
         g = DemonstrationModel(model.demos, model.dist, model.dist.condition(torch.tensor([list(cfg.panda_scene.can)], dtype=torch.float64)), model.loop)
-        free, clearance = tgo.scene.collision_check(panda, sd.scene, g.cond.mean_q)
+        free, clearance = tgo.collision_check(panda, sd.scene, g.cond.mean_q)
         assert not bool(free) and float(clearance) < -0.02  # the prediction collides: avoiding is needed
         ends = g.cond.mean_q[0, [0, -1]]
         assert float(tgo.configuration_clearance(panda, sd.scene, ends[None]).min()) > 0.03  # but start and goal are free
-        x = panda.kinematics(g.cond.mean_q, validate=False).positions[0, :, 1:]
+        x = panda.kinematic_state(g.cond.mean_q, validate=False).positions[0, :, 1:]
         dd, _ = sd.scene.signed_distance(x[None])
         hit = ((dd[0] - panda.radii(x)).amin(-1) < 0).numpy()  # where along the motion the prediction collides
         phase = np.linspace(0, 1, 64)[hit]

@@ -54,7 +54,7 @@ class PlanarArm:
         x, J = self._fk(q, self._coeffs(q, self.dof - 1, 1.0)[None])
         return x[..., 0, :], J[..., 0, :, :]
 
-    def body_spheres(self, q):
+    def sphere_centers(self, q):
         self.calls += 1
         C = torch.stack([self._coeffs(q, k, a) for k, a in self.points])  # (U, D)
         return self._fk(q, C)
@@ -148,9 +148,9 @@ def test_fk_samples_match_numpy(robot):
 
 def test_fake_robot_jacobian_matches_autograd(robot):
     q = torch.randn(4, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
-    _, J = robot.body_spheres(q)
+    _, J = robot.sphere_centers(q)
     # configurations are independent, so d(sum_b x_b)/dq_b is the Jacobian of sample b
-    Jad = torch.autograd.functional.jacobian(lambda z: robot.body_spheres(z)[0].sum(0), q)  # (U, 2, 4, 3)
+    Jad = torch.autograd.functional.jacobian(lambda z: robot.sphere_centers(z)[0].sum(0), q)  # (U, 2, 4, 3)
     np.testing.assert_allclose(npy(J), npy(Jad.permute(2, 0, 1, 3)), atol=1e-12)
     _, Je = robot.end_effector(q)
     Jad_e = torch.autograd.functional.jacobian(lambda z: robot.end_effector(z)[0].sum(0), q)  # (2, 4, 3)
@@ -242,7 +242,8 @@ def test_far_context_is_finite(robot, ridge, h):
     direction = np.array([0.6, -0.8])
     far = C.mean(0) + 100 * math.sqrt(h) * direction  # 100 kernel widths away
     farther = C.mean(0) + 1e4 * direction
-    c = d.condition(tens(np.stack([far, farther])))
+    with pytest.warns(UserWarning, match="outside the demonstrated range"):
+        c = d.condition(tens(np.stack([far, farther])))
     for name in ("mean_ee", "cov_ee", "prec_ee", "mean_body", "cov_body", "var_max_ee", "var_max_body",
                  "mean_q", "kernel_weights", "cov_ee_raw", "cov_body_raw"):
         assert torch.isfinite(getattr(c, name)).all(), name
@@ -392,6 +393,32 @@ def test_cuda_matches_cpu(robot):
     assert gpu.device.type == "cuda"
     np.testing.assert_allclose(npy(gpu.cov_ee), npy(cpu.cov_ee), atol=1e-12)
     np.testing.assert_allclose(npy(gpu.to(device="cpu").mean_body), npy(cpu.mean_body), atol=1e-12)
+
+
+def test_a_context_outside_the_demonstrated_range_warns(robot):
+    """condition() says when it extrapolates: a context beyond the demonstrated range by more
+    than a quarter of its span, in any dimension, gives one UserWarning naming the context and
+    the range per dimension; contexts within it (its edges and a fifth of the span beyond them
+    included) and the unconditioned distribution give none."""
+    import warnings
+
+    q, C = make_demos()
+    d = TrajectoryDistribution(robot, tens(q), tens(C), bandwidth=0.5)
+    lo, hi = C.min(0), C.max(0)
+    inside = np.stack([lo, hi, 0.5 * (lo + hi), hi + 0.2 * (hi - lo), lo - 0.2 * (hi - lo)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        d.condition(tens(inside))
+        d.condition(None)
+    far = np.array([0.5 * (lo[0] + hi[0]), hi[1] + 0.5 * (hi[1] - lo[1])])
+    with pytest.warns(UserWarning, match=r"condition: context .* lies outside the demonstrated range") as caught:
+        c = d.condition(tens(np.stack([0.5 * (lo + hi), far])))
+    assert len(caught) == 1
+    message = str(caught[0].message)
+    assert f"{far.tolist()} (problem 1)" in message
+    assert f"[{lo[0]:.4g}..{hi[0]:.4g}, {lo[1]:.4g}..{hi[1]:.4g}]" in message
+    assert "dimension(s) [1]" in message
+    assert torch.isfinite(c.mean_ee).all()
 
 
 # ---------------------------------------------------------------------- validation

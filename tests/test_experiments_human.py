@@ -54,7 +54,7 @@ def test_joint_demonstrations_reach_the_drawn_points():
     robot = tgo.Robot.builtin("planar3")
     ee = to_workspace(lasa_shape("Sshape"), [0.7, 0.4], 0.6, 40)
     demos = joint_demonstrations(robot, ee, [-0.3, 1.2, 1.0], "Sshape")
-    x = robot.kinematics(demos.as_tensor(), validate=False).positions[..., 0, :].numpy()
+    x = robot.kinematic_state(demos.as_tensor(), validate=False).positions[..., 0, :].numpy()
     assert np.abs(x - ee).max() < 1e-6
     with pytest.raises(ValueError, match="is not reached"):
         joint_demonstrations(robot, ee + 1.0, [-0.3, 1.2, 1.0], "Sshape")

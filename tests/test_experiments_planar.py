@@ -2,6 +2,7 @@
 problem, the script runs end to end and writes its files, and the joblib launcher sweeps."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -69,6 +70,17 @@ def test_every_group_choice_composes_and_runs(tmp_path, planner, scene):
 )
 def test_bad_config_values_fail_clearly(override, error, message, cause, cause_message):
     assert_composition_fails(composed, override, error, message, cause, cause_message)
+
+
+@pytest.mark.parametrize("overrides, folder", [([], "early_tgo"), (["scene=late", "planner=chomp"], "late_chomp")])
+def test_run_folder_is_named_scene_planner_time(overrides, folder):
+    """The run folder is outputs/planar/<scene>_<planner>_<time> (the choices' names, not their
+    Enum reprs); a sweep's subfolders are named by the overrides."""
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose("planar", overrides=overrides, return_hydra_config=True)
+        run_dir, subdir = cfg.hydra.run.dir, cfg.hydra.sweep.subdir
+    assert re.fullmatch(rf"outputs/planar/{folder}_\d{{8}}-\d{{6}}", run_dir), run_dir
+    assert subdir == ",".join(sorted(overrides)), subdir
 
 
 def run_script(args, cwd):

@@ -68,3 +68,47 @@ def test_from_mapping_refuses_an_unknown_setting_and_bad_weights():
     with pytest.raises(ValueError, match="expected weights as Weights, 4 numbers"):
         tgo.PlannerConfig(weights=[1.0, 2.0, "a", 3.0])
     assert tgo.PlannerConfig.from_mapping({"weights": {"obs": 100.0}}).weights == tgo.Weights(obs=100.0)
+
+
+@pytest.mark.parametrize("kw,message", [
+    ({"step": "lm", "gradient": "functional"},
+     r"planner config: step 'lm' with gradient 'functional'.*the paper's functional gradient belongs to the covariant step"),
+    ({"damping": 1e11}, r"planner config: expected min_damping <= damping <= max_damping, got 1e-06, 1e\+11, 1e\+10"),
+    ({"max_damping": 0.5}, r"expected min_damping <= damping <= max_damping, got 1e-06, 1, 0.5"),
+    ({"min_damping": 2.0}, r"expected min_damping <= damping <= max_damping, got 2, 1, 1e\+10"),
+    ({"step_size": 2.0}, r"planner config: expected step_size <= max_step_size, got 2 > 1"),
+])
+def test_settings_that_contradict_each_other_are_refused_where_the_config_is_built(kw, message):
+    with pytest.raises(ValueError, match=message):
+        tgo.PlannerConfig(**kw)
+
+
+def test_the_hydra_optimizer_schema_refuses_the_same_combinations():
+    from tgo.experiments.config import OptimizerConfig, PlanarConfig, planner_config
+
+    with pytest.raises(ValueError, match=r"OptimizerConfig: step 'lm' with gradient 'functional'"):
+        OptimizerConfig(step="lm", gradient="functional")
+    with pytest.raises(ValueError, match=r"OptimizerConfig: expected min_damping <= damping <= max_damping"):
+        OptimizerConfig(damping=1e11)
+    cfg = PlanarConfig()
+    cfg.optimizer.gradient = "functional"  # a Hydra override changes a field after the schema was built
+    with pytest.raises(ValueError, match=r"planner config: step 'lm' with gradient 'functional'"):
+        planner_config(cfg, "tgo")
+    cfg.optimizer.step = "covariant"
+    assert planner_config(cfg, "tgo").gradient is tgo.GradientSource.FUNCTIONAL
+
+
+@pytest.mark.parametrize("weights,message", [
+    (dict(obs=-5.0), "weights: expected obs >= 0, got -5.0"),
+    (dict(demo=float("nan")), r"weights: expected demo >= 0 \(a finite number\), got nan"),
+    (dict(smooth=float("inf")), r"weights: expected smooth >= 0 \(a finite number\), got inf"),
+])
+def test_weights_are_finite_and_non_negative_where_they_are_built(weights, message):
+    with pytest.raises(ValueError, match=message):
+        tgo.Weights(**weights)
+    (name, value), = weights.items()
+    values = [value if k == name else v for k, v in dataclasses.asdict(tgo.Weights()).items()]
+    with pytest.raises(ValueError, match="planner config: " + message):
+        tgo.PlannerConfig(weights=values)
+    with pytest.raises(ValueError, match="planner config: " + message):
+        tgo.PlannerConfig(weights=weights)

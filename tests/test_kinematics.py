@@ -383,7 +383,7 @@ def test_mimic_joints_follow_their_leader():
     assert M.shape == (8, 5)
     assert float(M[tree.num_motions - 1].abs().sum()) > 0 and torch.equal(M[:5], torch.eye(5, dtype=torch.float64))
     # the raw Panda: its second finger mimics the first, so 8 DOFs
-    panda = KinematicTree.from_urdf(tgo.robot.robot.panda_urdf_path().read_text())
+    panda = KinematicTree.from_urdf(tgo.robot.builtin.panda_urdf_path().read_text())
     assert panda.dof == 8 and "panda_finger_joint2" not in panda.joint_names
 
 
@@ -410,11 +410,11 @@ def test_robot_compile_kinematics_switch():
     """Robot.compile_kinematics routes the FK through torch.compile; results are unchanged."""
     robot = tgo.Robot.builtin("planar3")
     q = torch.rand(64, robot.dof, dtype=torch.float64)
-    eager = robot.kinematics(q).positions
+    eager = robot.kinematic_state(q).positions
     assert robot.compile_kinematics is False
     robot.compile_kinematics = True
     try:
-        compiled = robot.kinematics(q).positions
+        compiled = robot.kinematic_state(q).positions
     finally:
         robot.compile_kinematics = False
     assert (compiled - eager).abs().max() < 1e-12

@@ -116,7 +116,7 @@ def test_no_feasible_seed_picks_the_cheapest(trap):
 
 def test_multistart_escapes_where_a_single_chomp_plan_collides(trap):
     robot, init, scene, planner, single, multi = trap
-    free, _ = tgo.scene.collision_check(robot, scene, init)
+    free, _ = tgo.collision_check(robot, scene, init)
     assert not free.item()
     assert not single.collision_free.item() and single.min_clearance.item() < -0.2  # stuck deep inside
     assert multi.feasible.item() and multi.best_seed.item() != 0
@@ -185,7 +185,7 @@ def test_anytime_rounds_stop_at_the_first_feasible_seed(trap):
     res = plan_multistart(planner, init.expand(2, -1, -1), two, seeds=6, scale=0.5, generator=generator(0), check_every=10)
     assert res.all is None and res.iterations_run == 10 < planner.config.iterations
     assert bool(res.feasible[1]) and bool(res.feasible[0]) == bool(multi.feasible[0])
-    ok = (tgo.scene.collision_check(robot, two, res.trajectory)[0]) & robot.within_limits(res.trajectory).all(-1)
+    ok = (tgo.collision_check(robot, two, res.trajectory)[0]) & robot.within_limits(res.trajectory).all(-1)
     assert torch.equal(ok, res.feasible)
     with pytest.raises(ValueError, match="check_every >= 1"):
         plan_multistart(planner, init, scene, seeds=2, check_every=0)

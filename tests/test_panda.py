@@ -12,10 +12,11 @@ import trimesh
 
 import pytorch_kinematics as pk
 import tgo
-from tgo.robot.body_spheres import BodySpheres
-from tgo.robot.urdf import collision_shapes, fix_joints, rpy_matrix
+from tgo.robot.spheres.body_spheres import BodySpheres
+from tgo.core.rotations import rpy_matrix
+from tgo.robot.urdf import collision_shapes, fix_joints
 from tgo.robot.packages import find_example_robot_data
-from tgo.robot.robot import panda_urdf_path
+from tgo.robot.builtin import panda_urdf_path
 
 ARM_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 
@@ -57,7 +58,7 @@ def test_fk_matches_pytorch_kinematics_on_the_original_urdf(panda):
         assert torch.allclose(ours[link], ref[link].get_matrix(), atol=1e-6), link
     x, _ = panda.end_effector(q)
     assert torch.allclose(x, ref["panda_hand_tcp"].get_matrix()[:, :3, 3], atol=1e-6)
-    xb, _ = panda.body_spheres(q)
+    xb, _ = panda.sphere_centers(q)
     for u, (link, off) in enumerate(zip(panda.body.links, panda.body.offsets)):
         T = ref[link].get_matrix()
         expected = (T[:, :3, :3] @ torch.as_tensor(off)[:, None]).squeeze(-1) + T[:, :3, 3]

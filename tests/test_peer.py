@@ -42,7 +42,7 @@ def test_pyroki_body_spheres_are_tgos():
     lo, hi = robot.lower, robot.upper
     q = lo + (hi - lo) * torch.rand(5, robot.dof, generator=gen, dtype=torch.float64)
     q = torch.cat([q, torch.zeros(1, robot.dof, dtype=torch.float64)])
-    want = robot.kinematics(q).positions[:, 1:].numpy()  # (6, U, 2), tgo's body spheres
+    want = robot.kinematic_state(q).positions[:, 1:].numpy()  # (6, U, 2), tgo's body spheres
     got = pyroki_body_centers(model, q.numpy())
     assert got.shape == want.shape == (6, robot.num_body_spheres, 2)
     np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)

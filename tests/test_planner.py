@@ -44,7 +44,7 @@ def early_plans(setup):
 def test_plans_are_feasible_and_converged(setup, early_plans, late_plans, which, method):
     robot, guide = setup
     res = (early_plans if which == "early" else late_plans)[method]
-    init_free, _ = tgo.scene.collision_check(robot, obstacle_on_mean(guide, 0.25 if which == "early" else 0.8), guide.mean_q)
+    init_free, _ = tgo.collision_check(robot, obstacle_on_mean(guide, 0.25 if which == "early" else 0.8), guide.mean_q)
     assert not init_free.item()  # the obstacle sits on the mean path
     assert res.collision_free.item() and res.min_clearance.item() > 0
     assert res.within_limits.item()
@@ -197,19 +197,102 @@ def test_exact_gradient_plans_equal_autograd_plans_and_functional_gradient_stall
     assert (res["exact"].trajectory - res["autograd"].trajectory).abs().max() < 1e-9
     assert res["exact"].status_names == res["autograd"].status_names
     cfg = data.planner_config(gradient="functional", step="covariant", iterations=20)
-    functional = tgo.Planner(robot, cfg).plan(init, data.scenes(), guide, weights)
+    ended = {}  # problem -> the pass after which it stopped
+
+    def note(p, cost, active):
+        for b in (~active).nonzero().flatten().tolist():
+            ended.setdefault(b, p)
+
+    functional = tgo.Planner(robot, cfg).plan(init, data.scenes(), guide, weights, callback=note)
     stalled = [i for i, s in enumerate(functional.status_names) if s == "stalled"]
-    assert stalled and not functional.converged[stalled].any()
-    assert (torch.diff(functional.cost, dim=1) <= 0).all()  # accepted on a decrease only
+    assert stalled
+    steps = torch.diff(functional.cost, dim=1)
+    assert (steps <= 0).all()  # accepted on a decrease only
+    for b in stalled:  # every pass but the last stepped (strictly down); the last one found no decrease
+        p = ended[b]
+        assert int(functional.iterations[b]) == p - 1 < cfg.iterations
+        assert (steps[b, : p - 1] < 0).all() and steps[b, p - 1] == 0
     # the stalled plans are not stationary: the exact gradient in the metric is far from zero
     exact = tgo.Planner(robot, data.planner_config())
-    lam = exact._weights(weights, len(data), init)
+    lam = exact.term_weights(weights, len(data), init)
     terms = exact.build_terms(data.scenes(), guide, init, lam)
     ev = exact.evaluate(functional.trajectory, terms, lam)
     band = exact.metric_band(guide, len(data), init.shape[1], init)
     problem = tgo.optim.problem.Problem(terms, BandedCholesky(band), band, lam)
     gm = exact._metric_gradient(problem, functional.trajectory, ev.gradient)
     assert (gm[stalled] > 100 * exact.config.gradient_tolerance * ev.total[stalled].abs()).all()
+
+
+def planar_variant(name: str, spheres: int | None = None, shift: float = 0.0) -> tgo.Robot:
+    """The planar arm under another name, with its first ``spheres`` body spheres only, or with
+    every body sphere moved by ``shift`` (m) along its link."""
+    from importlib import resources
+
+    import yaml
+    from tgo.robot.spheres.body_spheres import BodySpheres
+
+    root = resources.files("tgo") / "robots"
+    spec = yaml.safe_load((root / "planar3.yaml").read_text())
+    body = BodySpheres.from_spec(spec["body_spheres"])
+    keep = np.arange(len(body.links)) < (spheres if spheres is not None else len(body.links))
+    body = BodySpheres(body.links, body.offsets + np.array([shift, 0.0, 0.0]), body.radii).subset(keep)
+    return tgo.Robot((root / spec["urdf"]).read_text(), spec["end_effector"], body, spec["task_axes"], name=name)
+
+
+@pytest.mark.parametrize("method", ["tgo", "chomp"])
+def test_a_guide_made_for_another_robot_is_refused(setup, method):
+    """The guide's body-sphere variances set the margins sphere by sphere: a guide of another
+    sphere set (fewer spheres, or as many elsewhere on the links) is an error that names both
+    robots; the same arm under another name plans as the original does."""
+    robot, guide = setup
+    scene = obstacle_on_mean(guide, 0.5)
+    U = robot.num_body_spheres
+    fewer = planar_variant("planar3_short", spheres=20)
+    with pytest.raises(ValueError, match=rf"guide: made for robot 'planar3' \(3 joints, {U} body spheres\), but the "
+                                         r"planner's robot is 'planar3_short' \(3 joints, 20 body spheres\)"):
+        tgo.Planner(fewer, config(method, iterations=2)).plan(guide.mean_q, scene, guide)
+    moved = planar_variant("planar3_moved", shift=0.02)
+    with pytest.raises(ValueError, match=rf"guide: made for robot 'planar3' \(3 joints, {U} body spheres\), but the "
+                                         rf"planner's robot is 'planar3_moved' \(3 joints, {U} body spheres, another "
+                                         r"body-sphere set\)"):
+        tgo.Planner(moved, config(method, iterations=2)).plan(guide.mean_q, scene, guide)
+    same = planar_variant("my_arm")
+    got = tgo.Planner(same, config(method, iterations=5)).plan(guide.mean_q, scene, guide)
+    ref = tgo.Planner(robot, config(method, iterations=5)).plan(guide.mean_q, scene, guide)
+    assert torch.equal(got.trajectory, ref.trajectory)
+    # the robot travels with the guide through its copies and selections
+    assert guide.to(dtype=torch.float32).robot == guide.robot == guide[0].robot
+    assert tgo.ConditionalDistribution.cat([guide, guide]).robot == guide.robot
+
+
+def test_a_cost_near_zero_still_converges(setup):
+    """The tolerances are relative to |C|, floored at ``cost_floor``: a constant term that
+    shifts the cost's minimum to about 0 (as a negative manipulability term can) leaves the
+    problem as it was, and it still converges, to the same plan within the tolerances."""
+    from tgo.optim.cost_term import CostTerm, TermEvaluation
+
+    class Offset(CostTerm):
+        name = "offset"
+        needs_kinematics = False
+
+        def __init__(self, value: float):
+            super().__init__(None, 1, weight=1.0)
+            self.value = value
+
+        def evaluate(self, tk, order=1):
+            return TermEvaluation(tk.traj.new_full(tk.traj.shape[:1], self.value),
+                                  joint_gradient=torch.zeros_like(tk.traj) if order >= 1 else None)
+
+    robot, guide = setup
+    scene = obstacle_on_mean(guide, 0.5)
+    for method, step in (("tgo", "lm"), ("chomp", "covariant")):
+        ref = tgo.Planner(robot, config(method, step=step)).plan(guide.mean_q, scene, guide)
+        assert ref.status_names == ["converged"]
+        shifted = tgo.Planner(robot, config(method, step=step), terms=[Offset(-float(ref.cost[0, -1]))])
+        res = shifted.plan(guide.mean_q, scene, guide)
+        assert abs(float(res.cost[0, -1])) < 1e-4  # C ≈ 0 at the plan, the terms are ~4
+        assert res.status_names == ["converged"], (step, res.status_names, res.iterations)
+        assert (res.trajectory - ref.trajectory).abs().max() < 2e-3
 
 
 def test_plan_in_an_empty_scene():

@@ -293,3 +293,54 @@ def test_read_blueprint_without_one(tmp_path):
         read_blueprint(path)
     with pytest.raises(FileNotFoundError):
         read_blueprint(tmp_path / "nope.rrd")
+
+
+@pytest.fixture(scope="module")
+def normalized_plans():
+    """tgo and CHOMP plans of the planar arm with ``cost_scale: normalized`` and the weights
+    (1, 1000, 1, 0), which the planner scales (smoothness by 1/c_smooth of the demos' mean)."""
+    import tgo
+    from common import obstacle_on_mean, planar_guide
+
+    robot, guide = planar_guide(30)
+    scene = obstacle_on_mean(guide, 0.5)
+    given = tgo.Weights(smooth=1.0, obs=1000.0, demo=1.0, man=0.0)
+    results = {m: tgo.Planner(robot, tgo.PlannerConfig(method=m, cost_scale="normalized", weights=given,
+                                                       iterations=3)).plan(guide.mean_q, scene, guide)
+               for m in ("tgo", "chomp")}
+    return robot, results
+
+
+def test_cost_labels_name_the_weights_as_given(tmp_path, normalized_plans):
+    """The legend names the weights the user gave, (1, 1000, 1, 0), and marks a term whose weight
+    the normalization scaled; each curve is the term as it enters the total."""
+    robot, results = normalized_plans
+    path = tmp_path / "normalized.rrd"
+    with Recording(path) as rec:
+        for m, res in results.items():
+            rec.log_plan(m, robot, res)
+    expected = {"tgo": {"smooth": "tgo: 1 × smooth (normalized)", "obs": "tgo: 1000 × obs", "demo": "tgo: 1 × demo"},
+                "chomp": {"smooth": "chomp: 1 × smooth (normalized)", "obs": "chomp: 1000 × obs"}}
+    for m, res in results.items():
+        applied = res.term_weights(0)
+        assert applied["smooth"] != pytest.approx(1.0) and applied["obs"] == pytest.approx(1000.0)  # what was scaled
+        for term, label in expected[m].items():
+            cols = _chunk_columns(path, f"costs/{m}/{term}")
+            assert cols["SeriesLines:names"][-1] == [label], (m, term)
+            values = np.concatenate([np.asarray(v, dtype=np.float64).reshape(-1) for v in cols["Scalars:scalars"]])
+            np.testing.assert_allclose(values, applied[term] * res.term_costs[term][0].numpy(), rtol=1e-6)
+    ents = set(read_recording(path)["entities"])
+    assert not ents & {"costs/tgo/man", "costs/chomp/demo", "costs/chomp/man"}  # zero weight: not logged
+
+
+def test_scene_title_names_both_timelines_without_a_history(tmp_path, normalized_plans):
+    """A plan without its per-iteration history (as ``tgo plan`` and the batch experiments record)
+    still has both timelines, and the scene view's title names both."""
+    robot, results = normalized_plans
+    assert results["tgo"].history is None
+    path = tmp_path / "no_history.rrd"
+    with Recording(path) as rec:
+        rec.log_plan("tgo", robot, results["tgo"])
+    assert {"iteration", "waypoint"} <= set(read_recording(path)["timelines"])
+    scene = read_blueprint(path)["views"][0]
+    assert "timeline iteration" in scene["name"] and "timeline waypoint" in scene["name"], scene["name"]

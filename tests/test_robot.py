@@ -52,16 +52,16 @@ def test_jacobians_match_finite_differences(robot, B):
     assert x.shape == (B, 5, 2) and J.shape == (B, 5, 2, 3)
     J_fd = fd_jacobian(lambda v: robot.end_effector(v)[0], q)
     assert (J - J_fd).abs().max() <= 1e-6
-    xb, Jb = robot.body_spheres(q)
+    xb, Jb = robot.sphere_centers(q)
     assert xb.shape == (B, 5, 28, 2) and Jb.shape == (B, 5, 28, 2, 3)
-    Jb_fd = fd_jacobian(lambda v: robot.body_spheres(v)[0], q)
+    Jb_fd = fd_jacobian(lambda v: robot.sphere_centers(v)[0], q)
     assert (Jb - Jb_fd).abs().max() <= 1e-6
 
 
 def test_float32_matches_float64(robot):
     q = random_q(robot, (4, 9), generator(2))
-    x64, J64 = robot.body_spheres(q)
-    x32, J32 = robot.body_spheres(q.float())
+    x64, J64 = robot.sphere_centers(q)
+    x32, J32 = robot.sphere_centers(q.float())
     assert x32.dtype == torch.float32 and J32.dtype == torch.float32
     assert (x32.double() - x64).abs().max() <= 1e-5
     assert (J32.double() - J64).abs().max() <= 1e-5
@@ -78,7 +78,7 @@ def test_any_leading_batch_shape(robot):
 def test_vjp_equals_transposed_jacobian(robot):
     gen = generator(4)
     q = random_q(robot, (3, 6), gen)
-    st = robot.kinematics(q)
+    st = robot.kinematic_state(q)
     g = torch.randn(3, 6, robot.num_body_spheres + 1, 2, generator=gen, dtype=torch.float64)
     expected = torch.einsum("bnkpd,bnkp->bnd", st.jacobians(), g)
     assert torch.allclose(st.vjp(g), expected, atol=1e-12, rtol=0)
@@ -110,10 +110,10 @@ def test_mimic_joints_are_one_dof_with_exact_jacobians(tmp_path):
     robot = tgo.Robot.from_urdf(path, "tool", spheres)
     assert robot.joint_names == ["j1", "j2", "j5"] and robot.dof == 3
     q = random_q(robot, (2, 4), generator(7))
-    st = robot.kinematics(q)
+    st = robot.kinematic_state(q)
     J = st.jacobians()
     assert J.shape == (2, 4, 5, 3, 3)
-    J_fd = fd_jacobian(lambda v: robot.kinematics(v).positions, q)
+    J_fd = fd_jacobian(lambda v: robot.kinematic_state(v).positions, q)
     assert (J - J_fd).abs().max() <= 1e-6 and J.abs().max() > 0.1
     # the mimic joints at their followed values give the same points (fixed joints folded in)
     fixed = tgo.robot.urdf.fix_joints(MIMIC_URDF, {"j1": 0.4, "j2": 0.1, "j3": -0.7 * 0.4 + 0.1, "j4": 1.3 * 0.1})
@@ -135,7 +135,7 @@ def test_from_urdf_with_yaml_body_spheres(robot, tmp_path):
     r = tgo.Robot.from_urdf(urdf, "ee_link", body_spheres=spec, task_axes=(0, 1))
     assert r.num_body_spheres == 1
     q = torch.tensor([0.0, np.pi / 2, 0.0], dtype=torch.float64)
-    xb, _ = r.body_spheres(q)
+    xb, _ = r.sphere_centers(q)
     assert torch.allclose(xb[0], torch.tensor([0.5, 0.25], dtype=torch.float64), atol=1e-7)
 
 

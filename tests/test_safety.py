@@ -39,7 +39,7 @@ def problems(robot, B: int = 6, seed: int = 7):
     goal = np.clip(start + rng.uniform(-1.2, 1.2, size=(B, robot.dof)), lo, hi)
     s = np.linspace(0.0, 1.0, N)[None, :, None]
     init = torch.as_tensor(start[:, None] + s * (goal - start)[:, None])
-    x = robot.kinematics(init).positions[:, N // 2, 1 + 18]  # a body sphere on link 2, mid-path
+    x = robot.kinematic_state(init).positions[:, N // 2, 1 + 18]  # a body sphere on link 2, mid-path
     scenes = [tgo.Scene.spheres(x[b : b + 1], torch.tensor([0.12], dtype=DT)) for b in range(B)]
     return init, scenes
 
@@ -110,7 +110,7 @@ def assert_safe(res: tgo.PlanResult) -> None:
 def rerun_cost(planner, res, scene, guide, weights=None):
     """The (unpoisoned) cost of the returned trajectories, evaluated afresh."""
     clean = tgo.Planner(planner.robot, planner.config)
-    lam = clean._weights(weights, res.trajectory.shape[0], res.trajectory)
+    lam = clean.term_weights(weights, res.trajectory.shape[0], res.trajectory)
     terms = clean.build_terms(scene, guide, res.trajectory, lam)
     return clean.evaluate(res.trajectory, terms, lam, order=0).total
 
@@ -170,6 +170,7 @@ def test_several_affected_problems_in_one_batch(robot, step):
     res = planner.plan(init, scene, record=True)
     expected = torch.tensor([True, False, True, False, False, True])
     assert torch.equal(res.backed_off, expected)
+    assert res.status_names[5] == "backed_off"  # NaN from its first trial on
     assert_safe(res)
     T = clean.history.shape[1]
     for b in range(len(scenes)):
@@ -177,7 +178,9 @@ def test_several_affected_problems_in_one_batch(robot, step):
             k = next(k for k in range(T) if torch.equal(res.trajectory[b], clean.history[b, k]))
             assert k < T - 1 and torch.equal(res.cost[b, -1], clean.cost[b, k])
             assert int(res.iterations[b]) < int(clean.iterations[b])
-            assert res.status_names[b] == "backed_off"  # stopped by the poison, never "converged"
+            # stopped by the poison, never "converged": backed off where every trial of its last
+            # streak met NaN, stalled where one of them was finite (and rejected)
+            assert res.status_names[b] in ("backed_off", "stalled")
         else:
             assert torch.equal(res.trajectory[b], clean.trajectory[b])
             assert res.status_names[b] == clean.status_names[b]
@@ -185,6 +188,36 @@ def test_several_affected_problems_in_one_batch(robot, step):
     assert torch.equal(res_inf.backed_off, torch.tensor([False] * 5 + [True]))
     assert torch.equal(res_inf.trajectory[5], res.trajectory[5])
     assert_safe(res_inf)
+
+
+class NanThenWorse(Poisoned):
+    """After ``after[k]`` evaluations of problem k: one NaN cost, then a finite cost far above
+    any the plan reached (every later trial is rejected, but not for a non-finite value)."""
+
+    def evaluate(self, traj, terms, weights, order=1, check=False):
+        ev = super().evaluate(traj, terms, weights, order, check)
+        match = (traj[:, None, 0] == self.starts[None]).all(-1)  # (b, K)
+        C = ev.total.clone()
+        for row, col in match.nonzero().tolist():
+            if col in self.after and int(self.count[col]) > self.after[col] + 1:
+                C[row] = 1e6
+        return tgo.optim.evaluation.Evaluation(C, ev.values, ev.gradient, ev.curvature)
+
+
+@pytest.mark.parametrize("step", STEPS)
+def test_a_stall_is_backed_off_only_when_every_trial_of_it_was_nonfinite(robot, step):
+    """Problem 0 meets one NaN trial, and every trial after it is finite but worse: it is
+    stalled (a non-finite value was met, so ``backed_off`` flags it, but the stall is not on
+    non-finite values). Problem 2 meets NaN in every trial it makes: backed off."""
+    init, scenes = problems(robot, B=3)
+    scene = tgo.Scene.stack(scenes)
+    cfg = config("chomp", step=step)
+    worse = NanThenWorse(robot, cfg, init[:, 0], cost=NAN, after={0: 3}).plan(init, scene, record=True)
+    assert worse.status_names[0] == "stalled" and bool(worse.backed_off[0])
+    assert not worse.backed_off[1:].any()
+    assert_safe(worse)
+    nan = Poisoned(robot, cfg, init[:, 0], cost=NAN, after={2: 1}).plan(init, scene, record=True)
+    assert nan.status_names[2] == "backed_off" and bool(nan.backed_off[2])
 
 
 def test_nonfinite_cost_with_large_steps(robot):
@@ -328,9 +361,11 @@ def test_callback_sees_backed_off_problems_stop(robot, step):
     stopped = next(i for i, a in calls if not a[0])
     if step == "covariant":  # the iteration whose whole line search met NaN
         assert stopped == int(res.iterations[0]) + 1
-    else:  # max_backtracks NaN trials in a row after the last accepted one
+    else:  # one pass per trial, each rejected, until the damping passed max_damping
         assert stopped == int(res.evaluations[0]) - 1
-    assert res.status_names[0] == "backed_off"
+    # its first trial was finite and rejected, every later one NaN: the NaN is flagged (backed_off
+    # above), but the stall is not on non-finite values alone
+    assert res.status_names[0] == "stalled"
 
 
 @pytest.mark.parametrize("trials", [2, 3])

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib.util
+import os
+import signal
 import struct
 import sys
 from pathlib import Path
@@ -48,3 +50,44 @@ def test_screenshot_of_a_small_recording(tmp_path):
     data = out.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     assert struct.unpack(">II", data[16:24]) == (640, 360)  # IHDR width, height: the requested viewport
+
+
+def _running(marker: str) -> list[int]:
+    """The ids of the live (not zombie) processes whose command line holds ``marker``."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes()
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            continue
+        if marker.encode() in cmdline and state != "Z":
+            pids.append(int(entry.name))
+    return pids
+
+
+@pytest.mark.skipif(not Path("/proc/self/cmdline").is_file(), reason="lists processes through /proc")
+def test_the_viewer_server_is_gone_when_screenshot_returns(tmp_path, monkeypatch):
+    """However screenshot() ends (here: the browser fails once the viewer answers), the
+    ``rerun --serve-web`` it started, and what that started, no longer run. Needs no Chromium."""
+    path = tmp_path / "server_check.rrd"  # its path marks the server's command line
+    with Recording(path, application_id="tgo_screenshot_test") as rec:
+        rec.log_costs("tgo", {"total": np.linspace(2.0, 1.0, 5)})
+    marker = str(path.resolve())
+
+    def no_browser(*args, **kwargs):
+        assert _running(marker), "the viewer server should be up before the browser starts"
+        raise RuntimeError("no browser in this test")
+
+    monkeypatch.setattr(shot, "find_chromium", lambda explicit=None: "/bin/true")
+    monkeypatch.setattr(shot, "DevTools", no_browser)
+    try:
+        with pytest.raises(RuntimeError, match="no browser in this test"):
+            shot.screenshot(path, tmp_path / "shot.png", timeout=60.0)
+        assert _running(marker) == [], "rerun --serve-web still runs after screenshot() returned"
+        assert not (tmp_path / "shot.png").exists()
+    finally:
+        for pid in _running(marker):  # what this test started, should it fail
+            os.kill(pid, signal.SIGKILL)

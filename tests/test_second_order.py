@@ -115,7 +115,7 @@ def test_obstacle_curvature_is_the_gauss_newton_of_its_residual(setup, panda, na
     b = lo + (hi - lo) * (0.35 + 0.3 * torch.rand(B, 1, robot.dof, generator=g, dtype=DT))
     s = torch.linspace(0, 1, N, dtype=DT)[None, :, None]
     traj = a + (b - a) * s
-    pos = robot.kinematics(traj).positions
+    pos = robot.kinematic_state(traj).positions
     centres = pos[:, N // 2, 1 + robot.num_body_spheres // 2][:, None] + 0.02
     scene = tgo.Scene.spheres(centres, torch.full((B, 1), 0.1, dtype=DT))
     m = 0.06
@@ -124,14 +124,14 @@ def test_obstacle_curvature_is_the_gauss_newton_of_its_residual(setup, panda, na
     h = tk.dt / subsamples
 
     def speed_of(t):
-        x = robot.kinematics(upsample(t, subsamples)).positions[:, :, 1:]
+        x = robot.kinematic_state(upsample(t, subsamples)).positions[:, :, 1:]
         v = torch.cat([(x[:, 1:2] - x[:, :1]) / h, (x[:, 2:] - x[:, :-2]) / (2 * h), (x[:, -1:] - x[:, -2:-1]) / h], 1)
         return torch.hypot(v.norm(dim=-1), torch.tensor(1e-6, dtype=DT))
 
     speed = speed_of(traj).detach()
 
     def residual(t, bb):
-        x = robot.kinematics(upsample(t, subsamples)).positions[:, :, 1:]
+        x = robot.kinematic_state(upsample(t, subsamples)).positions[:, :, 1:]
         d = scene.take(torch.tensor([bb])).signed_distance(x)[0] - robot.radii(x)
         c, _ = local_collision_cost(d, torch.tensor(m, dtype=DT))
         inside = c > 0
@@ -166,13 +166,13 @@ def test_block_banded_solve_of_the_planner_systems_equals_dense(setup, panda, na
     b = lo + (hi - lo) * (0.3 + 0.4 * torch.rand(B, 1, D, generator=g, dtype=DT))
     s = torch.linspace(0, 1, N, dtype=DT)[None, :, None]
     traj = a + (b - a) * s + 0.1 * torch.sin(math.pi * s) * torch.randn(B, 1, D, generator=g, dtype=DT)
-    pos = robot.kinematics(traj).positions
+    pos = robot.kinematic_state(traj).positions
     scene = tgo.Scene.spheres(pos[:, N // 3, 10][:, None] + 0.03, torch.full((B, 1), 0.08, dtype=DT))
     P = robot.task_dim
     track = tgo.DemonstrationCost(robot, pos[:, :, 0] + 0.02, torch.eye(P, dtype=DT).expand(B, N, P, P) * 100.0)
     track.name = "track"  # a demonstration-like term added to CHOMP as a user term
     planner = tgo.Planner(robot, tgo.PlannerConfig(method="chomp", weights=[1.0, 1000.0, 0.0, 0.0]), terms=[track])
-    lam = planner._weights(None, B, traj)
+    lam = planner.term_weights(None, B, traj)
     terms = planner.build_terms(scene, None, traj, lam)
     ev = planner.evaluate(traj, terms, lam, order=2)
     band = planner.metric_band(None, B, N, traj)
@@ -324,7 +324,7 @@ def test_user_term_gradient_and_curvature_against_autograd(setup):
     via = ViaPoint(robot, target, 7)
     q = traj.clone().requires_grad_(True)
     (ref,) = torch.autograd.grad(via(q).sum(), q)
-    g = via.functional_gradient(traj)
+    g = via.grad(traj)
     assert rel(g[:, 1:-1], ref[:, 1:-1]) < 1e-12
 
     def residual(t, b):

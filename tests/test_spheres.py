@@ -1,4 +1,4 @@
-"""Body spheres fitted to collision geometry (tgo.robot.sphere_fit): coverage of fresh surface samples by
+"""Body spheres fitted to collision geometry (tgo.robot.spheres.fit): coverage of fresh surface samples by
 exact point-to-sphere distances, volumes against closed forms and independent Monte Carlo,
 budgets, determinism, the YAML/.rrd outputs and the `tgo spheres` / `tgo info` commands."""
 
@@ -16,10 +16,10 @@ import trimesh
 import tgo
 from tgo import cli
 from tgo.viz.recording import read_recording
-from tgo.robot.body_spheres import BodySpheres
-from tgo.robot.link_geometry import distance_to_union, union_volume, winding_number
+from tgo.robot.spheres.body_spheres import BodySpheres
+from tgo.robot.spheres.link_geometry import distance_to_union, union_volume, winding_number
 from tgo.robot.packages import find_example_robot_data
-from tgo.robot.sphere_fit import SphereFitConfig, fit_links, fit_request, fit_urdf
+from tgo.robot.spheres.fit import SphereFitConfig, fit_links, fit_request, fit_urdf
 from tgo.robot.urdf import collision_shapes, fix_joints, static_links
 
 FAST = dict(surface_samples=1500, interior_samples=600, volume_samples=20000, max_per_link=6)
@@ -45,7 +45,7 @@ MESH_URDF = f"""<robot name="m">
 
 def _link_surface(urdf: str, link: str, n: int, seed: int, base_dir=None) -> np.ndarray:
     """Fresh surface samples of a link's collision shapes in the link frame, built here from
-    trimesh primitives / files (not through tgo.robot.sphere_fit)."""
+    trimesh primitives / files (not through tgo.robot.spheres.fit)."""
     pts = []
     for sh in collision_shapes(urdf):
         if sh.link != link:

@@ -245,7 +245,7 @@ def random_obstacles(rng, robot: tgo.Robot, init: np.ndarray, panda: bool) -> tu
     P = robot.task_dim
     if rng.uniform() < 0.04:
         return Obstacles(P), "empty"
-    x = robot.kinematics(torch.as_tensor(init)[None]).positions[0, :, 1:].numpy()  # (N, U, P)
+    x = robot.kinematic_state(torch.as_tensor(init)[None]).positions[0, :, 1:].numpy()  # (N, U, P)
     N, U = x.shape[:2]
     on_start = rng.uniform() < 0.12
 

@@ -18,7 +18,8 @@ import yaml
 
 import tgo
 from tgo.tuning.avoidance import AvoidanceSet, planner_config_to_dict
-from tgo.tuning.tuner import TuningConfig, tune
+from tgo.tuning.config import TuningConfig
+from tgo.tuning.tuner import tune
 from tgo.tuning.objective import Objective, trajectory_distance
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,23 +82,24 @@ def test_objective_equals_numpy(objective, robot, space):
     traj = demos + torch.as_tensor(rng.normal(0, 0.01, demos.shape)) * torch.linspace(0, 1, demos.shape[1])[:, None].sin()
     got = trajectory_distance(robot, traj, demos, space).numpy()
     if space == "ee":
-        a = robot.kinematics(traj).positions[..., 0, :].numpy()
-        b = robot.kinematics(demos).positions[..., 0, :].numpy()
+        a = robot.kinematic_state(traj).positions[..., 0, :].numpy()
+        b = robot.kinematic_state(demos).positions[..., 0, :].numpy()
     else:
         a, b = traj.numpy(), demos.numpy()
     want = [numpy_distance(a[i], b[i]) for i in range(len(a))]
     np.testing.assert_allclose(got, want, rtol=1e-12)
     # and L of a candidate is the sum over the demos of that integral of its own plans
     ev = objective.evaluate([[1.0, 500.0, 0.03, 0.05]])
-    plans = robot.kinematics(ev.trajectories[0]).positions[..., 0, :].numpy()
-    dem = robot.kinematics(demos).positions[..., 0, :].numpy()
+    plans = robot.kinematic_state(ev.trajectories[0]).positions[..., 0, :].numpy()
+    dem = robot.kinematic_state(demos).positions[..., 0, :].numpy()
     np.testing.assert_allclose(ev.L[0], sum(numpy_distance(plans[i], dem[i]) for i in range(len(dem))), rtol=1e-12)
 
 
 @pytest.mark.parametrize("gradient", ["functional", "exact", "autograd"])
 def test_batched_generation_equals_per_candidate(data, robot, gradient):
     train = data.subset("train")
-    objective = Objective(robot, data.planner_config(iterations=6, gradient=gradient, subsamples=1),
+    step = "covariant" if gradient == "functional" else None  # the functional gradient is the covariant step's
+    objective = Objective(robot, data.planner_config(iterations=6, step=step, gradient=gradient, subsamples=1),
                           data.guide(robot), train.demos, train.scenes())
     thetas = [[1.0, 500.0, 0.03, 0.05], [1.0, 100.0, 0.2, 0.01], [1.0, 2000.0, 0.006, 0.2]]
     batched = objective.evaluate(thetas, batched=True)

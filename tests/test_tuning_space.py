@@ -8,7 +8,6 @@ check (the box widening, what ends on a bound, the verdicts) does not depend on 
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
@@ -17,8 +16,9 @@ import torch
 import tgo
 from tgo.tuning.avoidance import AvoidanceSet
 from tgo.optim.planner_config import TERM_NAMES
-from tgo.tuning.tuner import TuningConfig, tune
-from tgo.tuning.objective import Evaluation, Objective, problems_that_fit
+from tgo.tuning.config import TuningConfig
+from tgo.tuning.tuner import tune
+from tgo.tuning.objective import CandidateScores, Objective, problems_that_fit
 from tgo.tuning.report import grid_search, sensitivity
 from tgo.tuning.space import Parameter, SearchSpace
 
@@ -118,7 +118,7 @@ class Quadratic:
             v = w[:, TERM_NAMES.index(name)] if name in TERM_NAMES else np.asarray(settings[name])
             L = L + self.scale * (self.value(name, v) - self.value(name, best)) ** 2
         C = len(w)
-        return Evaluation(L=L, raw=L, per_demo=L[:, None], penalized=np.zeros(C, bool), trajectories=torch.zeros(C, 1, 2, 1),
+        return CandidateScores(L=L, raw=L, per_demo=L[:, None], penalized=np.zeros(C, bool), trajectories=torch.zeros(C, 1, 2, 1),
                           collision_free=np.ones((C, 1), bool))
 
 

@@ -19,7 +19,7 @@ import torch
 import tgo
 from tgo import cli
 from tgo.robot.packages import find_example_robot_data, package_roots
-from tgo.robot.primitive_covers import MESH_MAX_VOXELS, mesh_spheres
+from tgo.robot.spheres.primitive_covers import MESH_MAX_VOXELS, mesh_spheres
 from tgo.robot.urdf import planning_urdf
 
 CORPUS = Path(__file__).parent / "corpus"

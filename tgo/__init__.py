@@ -10,9 +10,6 @@ Example::
     result = tgo.Planner(robot, tgo.PlannerConfig(method="tgo")).plan(guide.mean_q, scene, guide)
 """
 
-from importlib import resources as _resources
-from pathlib import Path as _Path
-
 from tgo.scene.clearance import configuration_clearance
 from tgo.optim.cost_term import CostTerm, TermEvaluation
 from tgo.optim.costs import DemonstrationCost, ManipulabilityCost, ObstacleCost, SmoothnessCost
@@ -24,18 +21,11 @@ from tgo.optim.planner import Planner
 from tgo.scene.collision_check import collision_check
 from tgo.robot.ik import IKResult, inverse_kinematics
 from tgo.optim.multistart import MultiStartResult, plan_multistart
-from tgo.robot.body_spheres import BodySpheres
+from tgo.robot.spheres.body_spheres import BodySpheres
 from tgo.robot.robot import Robot
 from tgo.scene.scene import Scene
-from tgo.robot.sphere_fit import SphereFit, SphereFitConfig, fit_urdf
-
-__version__ = "0.1.0"
-
-
-def data_path(name: str) -> _Path:
-    """Path of a data file shipped in ``tgo/data`` (e.g. ``"planar_demos.npz"``)."""
-    return _Path(str(_resources.files("tgo") / "data" / name))
-
+from tgo.robot.spheres.fit import SphereFit, SphereFitConfig, fit_urdf
+from tgo.core.package_data import __version__, data_path
 
 __all__ = [
     "BodySpheres",

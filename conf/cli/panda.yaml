@@ -11,6 +11,6 @@ margin_scale: 1.0        # ε of eq. 16: margin = ε·σ (m), floored at min_mar
 min_margin: 0.03
 k_w1: 1.0                # eq. 29
 k_w2: 3.0
-gradient: exact          # exact (gradient of the discretized cost) | functional (eqs. 17, 25) | autograd
+gradient: exact          # exact (gradient of the discretized cost) | functional (eqs. 17, 25; step covariant only) | autograd
 step_size: 1.0e-3        # covariant only: the Panda's covariant steps are ~1e-3 of the planar ones
 trials_per_round: 2      # covariant only: line-search step sizes per call (the same plan, faster for one problem)

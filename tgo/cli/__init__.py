@@ -25,10 +25,16 @@ from typing import Sequence
 
 from tgo.cli.arguments import build_parser
 from tgo.cli.codes import EXIT_COLLISION, EXIT_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_OK
+from tgo.cli.info import cmd_info
 from tgo.cli.outputs import OUTPUT_FILES
+from tgo.cli.plan import cmd_plan
 from tgo.cli.settings import NORMALIZED_WEIGHTS, planner_config
+from tgo.cli.spheres import cmd_spheres
+from tgo.cli.tune import cmd_tune
 
-__all__ = ["main", "build_parser", "planner_config", "NORMALIZED_WEIGHTS", "OUTPUT_FILES", "EXIT_OK", "EXIT_COLLISION",
+COMMANDS = {"plan": cmd_plan, "tune": cmd_tune, "spheres": cmd_spheres, "info": cmd_info}  # subcommand -> its function
+
+__all__ = ["main", "build_parser", "COMMANDS", "planner_config", "NORMALIZED_WEIGHTS", "OUTPUT_FILES", "EXIT_OK", "EXIT_COLLISION",
            "EXIT_INPUT"]
 
 
@@ -42,7 +48,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from tgo.inputs import InputError
 
     try:
-        return args.func(args)
+        return COMMANDS[args.command](args)
     except InputError as exc:
         message = " ".join(str(exc).split())  # one line, whatever the parsers put in it
         print(f"tgo {args.command}: error: {message}", file=sys.stderr)

@@ -3,7 +3,7 @@
 Example::
 
     args = build_parser().parse_args(["plan", "--robot", "panda", "--demos", "d.npz", "--out", "o"])
-    args.func(args)          # runs the subcommand (tgo.cli.plan.cmd_plan here)
+    args.command             # "plan": tgo.cli.main runs tgo.cli.COMMANDS[args.command](args)
 """
 
 from __future__ import annotations
@@ -120,12 +120,7 @@ def _output_group(p, what: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from tgo import __version__
-
-    from tgo.cli.info import cmd_info
-    from tgo.cli.plan import cmd_plan
-    from tgo.cli.spheres import cmd_spheres
-    from tgo.cli.tune import cmd_tune
+    from tgo.core.package_data import __version__
 
     parser = _Parser(prog="tgo", description="Demonstration-guided trajectory optimization (Osa et al., RA-L 2017).")
     parser.add_argument("--version", action="version", version=f"tgo {__version__}")
@@ -153,7 +148,6 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--duration", type=_finite, default=None,
                    help="duration (s) for the CSV time stamps (default: the demonstrations' mean duration, else 1)")
     _output_group(p, "existing files of the same names are replaced")
-    p.set_defaults(func=cmd_plan)
 
     t = sub.add_parser("tune", help="tune the planner's weights and margins from obstacle-avoiding demonstrations",
                        description="Tune the planner's cost weights and margins by CMA-ES (eq. 31) so that its plans "
@@ -193,7 +187,6 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--max-problems", type=int, default=None, metavar="N",
                    help="plan at most N problems per planner call (default: as many as a quarter of the free memory holds)")
     _output_group(t, "its checkpoint.json is resumed from when it was written with the same inputs and settings")
-    t.set_defaults(func=cmd_tune)
 
     sp = sub.add_parser("spheres", help="fit body spheres to a URDF's collision geometry and write them as YAML and .rrd",
                         description="Fit compact body spheres to a URDF's collision meshes (and boxes; every shape with "
@@ -207,14 +200,12 @@ def build_parser() -> argparse.ArgumentParser:
     _package_path_flag(sp)
     sp.add_argument("--json", action="store_true", help="print the fit's figures as JSON")
     sp.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
-    sp.set_defaults(func=cmd_spheres)
 
     q = sub.add_parser("info", help="summarize a demonstrations, bag, scene, trajectory, URDF or .rrd file")
     q.add_argument("file", help="a .npz, .csv, .yaml, point cloud, .urdf, .rrd file or a ROS bag")
     q.add_argument("--json", action="store_true", help="print the summary as JSON")
     _package_path_flag(q)
     q.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
-    q.set_defaults(func=cmd_info)
     return parser
 
 
@@ -235,7 +226,7 @@ def _positive_int(text: str) -> int:
 
 
 def _sphere_arguments(group) -> None:
-    from tgo.robot.sphere_fit import DEFAULT_SPHERE_BUDGET
+    from tgo.robot.spheres.fit import DEFAULT_SPHERE_BUDGET
 
     group.add_argument("--sphere-budget", type=_positive_int, metavar="N",
                        help=f"URDF: at most N body spheres fitted to the collision meshes, shared among the links "

@@ -195,7 +195,7 @@ def _info_urdf(path: Path, package_dirs: Sequence[str] = (), fit: bool = True) -
     if notes:
         out["notes"] = notes
     if fit and any(sh.kind in ("mesh", "box") for sh in shapes):  # the body spheres tgo plan would fit
-        from tgo.robot.sphere_fit import fit_urdf
+        from tgo.robot.spheres.fit import fit_urdf
 
         try:
             out["sphere_fit"] = fit_urdf(robot.urdf, base_dir=path.parent, package_dirs=list(package_dirs)).summary()

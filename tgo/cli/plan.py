@@ -42,6 +42,8 @@ def _endpoints(mean_q, robot, start, goal):
 
 
 def cmd_plan(args) -> int:
+    from warnings import catch_warnings, filterwarnings
+
     import torch
 
     from tgo import inputs
@@ -102,7 +104,9 @@ def cmd_plan(args) -> int:
     aligned = aligned.resample(args.waypoints)
     try:
         dist = TrajectoryDistribution(robot, aligned, bandwidth=args.bandwidth, cov_floor=args.cov_floor)
-        cond = dist.condition(None if context is None else context[None])
+        with catch_warnings():  # an extrapolated context is among the warnings printed above, by the same rule
+            filterwarnings("ignore", message="condition: context", category=UserWarning)
+            cond = dist.condition(None if context is None else context[None])
     except ValueError as exc:
         raise InputError(str(exc)) from None
     init = _endpoints(cond.mean_q, robot, args.start, args.goal)

@@ -33,7 +33,7 @@ from pathlib import Path
 
 from tgo.inputs import InputError, read_yaml
 from tgo.optim.planner_config import TERM_NAMES, Method, PlannerConfig
-from tgo.tuning.tuner import TuningConfig
+from tgo.tuning.config import TuningConfig
 
 __all__ = ["default_search", "search_config"]
 

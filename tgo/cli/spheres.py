@@ -19,8 +19,8 @@ def cmd_spheres(args) -> int:
     import torch
 
     from tgo import inputs
-    from tgo.robot.link_geometry import link_geometry
-    from tgo.robot.sphere_fit import record_fit
+    from tgo.robot.spheres.link_geometry import link_geometry
+    from tgo.viz.sphere_fit_recording import record_fit
 
     robot = inputs.load_robot(args.urdf, None, "auto", dict(args.fixed_joint) or None, None, args.package_path,
                               None, sphere_options(args))

@@ -4,7 +4,7 @@ or a bag folder with ``metadata.yaml``), read with the pure-Python ``rosbags`` p
 
 Example::
 
-    from tgo import bags
+    from tgo.demos import bags
     print(bags.bag_info("teach_1.bag"))               # topics, counts, duration, joint names, rates
     segments = bags.read_demonstrations("teach_1.bag", ["joint1", "joint2", "joint3"],
                                         topic="/joint_states", split_gap=1.0, trim_still=1e-3)

@@ -36,7 +36,7 @@ FORMAT_VERSION = 1
 _META_KEY = "meta"  # int64 [format_version, M, D, has_contexts]
 _NAMES_KEY = "names"  # unicode (M,)
 _METADATA_KEY = "metadata_json"  # unicode 0-d, JSON object
-_CONTEXTS_KEY = "contexts"  # float64 (M, S)
+CONTEXTS_KEY = "contexts"  # float64 (M, S)
 
 
 def _traj_key(i: int) -> str:
@@ -377,7 +377,7 @@ class Demonstrations:
         for i, t in enumerate(self._trajs):
             arrays[_traj_key(i)] = t
         if self._contexts is not None:
-            arrays[_CONTEXTS_KEY] = self._contexts
+            arrays[CONTEXTS_KEY] = self._contexts
         np.savez(path, **arrays)
         return path
 
@@ -403,7 +403,7 @@ class Demonstrations:
         extra = sorted(k for k in data if k.startswith("traj_") and k not in {_traj_key(i) for i in range(M)})
         if extra:
             raise ValueError(f"demonstrations: {path}: expected {M} trajectories, found extra keys {extra}")
-        contexts = need(_CONTEXTS_KEY) if has_ctx else None
+        contexts = need(CONTEXTS_KEY) if has_ctx else None
         names = need(_NAMES_KEY)
         md = need(_METADATA_KEY)
         if md.ndim != 0 or md.dtype.kind != "U":

@@ -37,6 +37,7 @@ import torch
 from torch import Tensor
 
 from tgo.demos.demonstrations import Demonstrations
+from tgo.demos.provenance import RobotSignature, warn_outside_range
 
 __all__ = ["TrajectoryDistribution", "ConditionalDistribution", "FLOOR_METHODS"]
 
@@ -66,7 +67,7 @@ class ConditionalDistribution:
     conditional covariances of eq. 9. ``var_max_*`` are the largest diagonal elements of the
     regularised covariances (a variance, in m^2: the paper's sigma^max). ``kernel_weights`` are the
     normalised kernel weights (sum to 1 over the M demos). ``context`` is the (B, S) conditioning
-    context, or None when unconditioned.
+    context, or None when unconditioned. ``robot``: the robot it was made for (the planner checks it).
     """
 
     mean_ee: Tensor  # (B, N, P)
@@ -81,9 +82,10 @@ class ConditionalDistribution:
     cov_ee_raw: Tensor  # (B, N, P, P)
     cov_body_raw: Tensor  # (B, N, U, P, P)
     context: Tensor | None = None  # (B, S) or None
+    robot: RobotSignature | None = None  # None: made by hand, for no robot in particular
 
     def _tensors(self) -> dict[str, Tensor | None]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "robot"}
 
     batch_size = _axis_size("mean_ee", 0, "B, the number of contexts.")
     num_steps = _axis_size("mean_ee", 1, "N, the number of time steps.")
@@ -95,7 +97,7 @@ class ConditionalDistribution:
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> "ConditionalDistribution":
         """A copy on ``device`` and/or with floating ``dtype``."""
         return ConditionalDistribution(
-            **{k: None if v is None else v.to(device=device, dtype=dtype) for k, v in self._tensors().items()}
+            **{k: None if v is None else v.to(device=device, dtype=dtype) for k, v in self._tensors().items()}, robot=self.robot
         )
 
     def index(self, i: int | slice) -> "ConditionalDistribution":
@@ -112,7 +114,7 @@ class ConditionalDistribution:
                 raise ValueError(f"conditional distribution: expected an index in [0, {B}), got {i}")
             i %= B
             sel = slice(i, i + 1)
-        out = ConditionalDistribution(**{k: None if v is None else v[sel] for k, v in self._tensors().items()})
+        out = ConditionalDistribution(**{k: None if v is None else v[sel] for k, v in self._tensors().items()}, robot=self.robot)
         if out.batch_size == 0:
             raise ValueError(f"conditional distribution: slice {i} of a batch of {B} is empty")
         return out
@@ -127,7 +129,7 @@ class ConditionalDistribution:
         if not items:
             raise ValueError("conditional distribution: cat expected at least one item, got none")
         ref = items[0]._tensors()
-        out = {}
+        out = {"robot": RobotSignature.common([it.robot for it in items], "conditional distribution: cat")}
         for k, v in ref.items():
             vals = [it._tensors()[k] for it in items]
             if v is None or any(x is None for x in vals):
@@ -193,7 +195,7 @@ class TrajectoryDistribution:
         dtype: torch.dtype | None = None,
         device: torch.device | str | None = None,
     ):
-        for attr in ("dof", "task_dim", "num_body_spheres", "end_effector", "body_spheres"):
+        for attr in ("dof", "task_dim", "num_body_spheres", "end_effector", "sphere_centers"):
             if not hasattr(robot, attr):
                 raise ValueError(f"trajectory distribution: expected a robot with '{attr}', got {type(robot).__name__}")
         self.robot = robot
@@ -259,7 +261,7 @@ class TrajectoryDistribution:
         # ---- task-space samples: one batched FK call for all M*N configurations
         qf = q.reshape(M * N, D)  # (M*N, D)
         x_ee, _ = robot.end_effector(qf)
-        x_body, _ = robot.body_spheres(qf)
+        x_body, _ = robot.sphere_centers(qf)
         if tuple(x_ee.shape) != (M * N, P):
             raise ValueError(f"trajectory distribution: robot.end_effector: expected (M*N, P)=({M * N}, {P}), got {tuple(x_ee.shape)}")
         if tuple(x_body.shape) != (M * N, U, P):
@@ -339,6 +341,7 @@ class TrajectoryDistribution:
 
         if conditioned:
             s = self._context(context)  # (B, S)
+            warn_outside_range(self.contexts, s)  # eq. 9 below extrapolates there
             S = s.shape[1]
             mu_s = w @ self.contexts  # (B, S), eq. 5
             dS = self.contexts[None] - mu_s[:, None]  # (B, M, S)
@@ -385,7 +388,7 @@ class TrajectoryDistribution:
             kernel_weights=w,
             cov_ee_raw=cov_ee_raw,
             cov_body_raw=cov_body_raw,
-            context=s_out,
+            context=s_out, robot=RobotSignature.of(self.robot),
         )
 
     def regularize(self, cov: Tensor) -> Tensor:

@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Optional
 
 from tgo.core.checked_fields import check_fields, field_type
-from tgo.optim.planner_config import CostScale, GradientSource, Method, PlannerConfig, Spread, Step, Weights
+from tgo.optim.planner_config import (CostScale, GradientSource, Method, PlannerConfig, Spread, Step, Weights,
+                                      check_combinations)
 
 __all__ = [
     "PlannerName",
@@ -28,6 +29,7 @@ __all__ = [
     "GradientName",
     "StepName",
     "CostScaleName",
+    "ChoiceEnum",
     "name_enum",
     "planner_schema",
     "PlannerGroup",
@@ -47,12 +49,20 @@ __all__ = [
 ]
 
 
+class ChoiceEnum(enum.Enum):
+    """A config choice whose ``str()`` is its value, so that an interpolation such as the run
+    folder's ``${scene.kind}_${planner.method}`` reads ``late_tgo``."""
+
+    def __str__(self) -> str:
+        return str(self.value)
+
+
 def name_enum(name: str, values, module: str) -> type[enum.Enum]:
-    """An Enum whose members are named by their values (Hydra reads a YAML string as a member's
-    name): ``values`` are strings or the members of a :mod:`tgo.optim.planner_config` mode Enum.
-    ``module`` is the defining module's ``__name__`` (enums are pickled by reference)."""
+    """A :class:`ChoiceEnum` whose members are named by their values (Hydra reads a YAML string as
+    a member's name): ``values`` are strings or the members of a :mod:`tgo.optim.planner_config`
+    mode Enum. ``module`` is the defining module's ``__name__`` (enums are pickled by reference)."""
     names = [v.value if isinstance(v, enum.Enum) else str(v) for v in values]
-    return enum.Enum(name, [(v, v) for v in names], module=module, qualname=name)
+    return ChoiceEnum(name, [(v, v) for v in names], module=module, qualname=name)
 
 
 PlannerName = name_enum("PlannerName", Method, __name__)
@@ -82,6 +92,7 @@ def planner_schema(name: str, names, doc: str) -> type:
 
     def __post_init__(self):
         check_fields(self, name)
+        check_combinations(self, name)
 
     namespace = {"__doc__": doc, "__module__": __name__, "__qualname__": name, "__post_init__": __post_init__}
     return dataclasses.make_dataclass(name, spec, namespace=namespace)

@@ -130,11 +130,11 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
             case[m] = {k: met[k][0] for k in ("collision_free", "joint_limits_ok", "min_clearance_m", "deviation",
                                                "smoothness", "iterations", "evaluations", "status")}
             case[m]["wall_time_s"] = met["wall_time_s"]
-            paths[m] = robot.kinematics(results[m].trajectory[0], validate=False).positions[:, 0].cpu().numpy()
+            paths[m] = robot.kinematic_state(results[m].trajectory[0], validate=False).positions[:, 0].cpu().numpy()
         case["tgo_closer"] = case["tgo"]["deviation"] < case["chomp"]["deviation"]
         cases.append(case)
         sph = scene.primitives["sphere"]
-        panels.append(dict(demos_ee=robot.kinematics(demos.as_tensor(dtype, device), validate=False).positions[..., 0, :],
+        panels.append(dict(demos_ee=robot.kinematic_state(demos.as_tensor(dtype, device), validate=False).positions[..., 0, :],
                            mean=guide.mean_ee[0], cov=guide.cov_ee[0], centers=sph["centers"][0], radii=sph["radii"][0],
                            paths=paths, title=f"'{shape}': deviation tgo {case['tgo']['deviation']:.2f}, "
                                                      f"chomp {case['chomp']['deviation']:.2f} m²"))

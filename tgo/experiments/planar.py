@@ -42,7 +42,7 @@ MAX_DRAWS = 200  # random obstacle draws per placed scene before make_scenes giv
 
 def load_guide(cfg, robot: Robot, dtype, device):
     """Demonstrations -> DTW alignment -> N waypoints -> unconditioned distribution."""
-    from tgo import data_path
+    from tgo.core.package_data import data_path
 
     path = cfg.demos or data_path("planar_demos.npz")
     return fit_guide(cfg, robot, Demonstrations.load(path), dtype, device)

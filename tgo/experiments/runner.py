@@ -129,7 +129,7 @@ def to_numpy(t: Tensor) -> np.ndarray:
 
 def ee_path(robot: Robot, traj: Tensor) -> np.ndarray:
     """End-effector positions (..., N, P) of trajectories (..., N, D)."""
-    return to_numpy(robot.kinematics(traj, validate=False).positions[..., 0, :])
+    return to_numpy(robot.kinematic_state(traj, validate=False).positions[..., 0, :])
 
 
 def write_trajectories(path: Path, robot: Robot, results: dict, main: str, extra: dict | None = None) -> None:
@@ -139,7 +139,7 @@ def write_trajectories(path: Path, robot: Robot, results: dict, main: str, extra
     for m, res in results.items():
         prefix = "" if m == main else f"{m}_"
         arrays[f"{prefix}trajectory"] = to_numpy(res.trajectory)
-        arrays[f"{prefix}ee_path"] = to_numpy(robot.kinematics(res.trajectory, validate=False).positions[..., 0, :])
+        arrays[f"{prefix}ee_path"] = to_numpy(robot.kinematic_state(res.trajectory, validate=False).positions[..., 0, :])
         arrays[f"{prefix}initial"] = to_numpy(res.initial)
         arrays[f"{prefix}cost_total"] = to_numpy(res.cost)
         for term, h in res.term_costs.items():

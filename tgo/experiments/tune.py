@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from tgo.tuning.avoidance import AvoidanceSet
-from tgo import data_path
+from tgo.core.package_data import data_path
 from tgo.optim.planner_config import TERM_NAMES
 from tgo.robot.robot import Robot
 from tgo.tuning.tuner import tune
@@ -191,7 +191,7 @@ def run(cfg, out: Path) -> dict:
 
 
 def _ee(robot, q) -> np.ndarray:
-    return robot.kinematics(torch.as_tensor(q), validate=False).positions[..., 0, :].detach().cpu().numpy()
+    return robot.kinematic_state(torch.as_tensor(q), validate=False).positions[..., 0, :].detach().cpu().numpy()
 
 
 def _write_recording(path: Path, robot, data: AvoidanceSet, guide, evals: dict, splits, has_star: bool, result) -> None:

@@ -13,7 +13,7 @@ import enum
 from typing import Dict, List, Optional
 
 from tgo.optim.planner_config import TERM_NAMES
-from tgo.tuning.tuner import TuningConfig
+from tgo.tuning.config import TuningConfig
 from tgo.experiments.config import GradientName, StepName, name_enum
 
 __all__ = ["SpaceName", "WeightName", "TunePlannerConfig", "TuneConfig", "register", "tuning_config"]
@@ -84,7 +84,7 @@ def _value(x):
 
 
 def tuning_config(cfg):
-    """A :class:`tgo.tuning.tuner.TuningConfig` from a composed ``TuneConfig`` (DictConfig or dataclass)."""
+    """A :class:`tgo.tuning.config.TuningConfig` from a composed ``TuneConfig`` (DictConfig or dataclass)."""
     fixed = _value(cfg.fixed)
     hold = {str(k): float(v) for k, v in cfg.hold.items()}
     weights = [n for n in TERM_NAMES if n != fixed and n not in hold]

@@ -27,9 +27,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from tgo.demos.demonstrations import _CONTEXTS_KEY, Demonstrations, read_npz, uniform_in_time
+from tgo.demos.demonstrations import CONTEXTS_KEY, Demonstrations, read_npz, uniform_in_time
+from tgo.demos.provenance import outside_range
 from tgo.robot.robot import Robot
-from tgo.inputs.files import _existing, _fail, _read_text
+from tgo.inputs.files import existing_file, input_error, read_text_file
 
 __all__ = [
     "load_demonstrations",
@@ -67,62 +68,62 @@ def _float_cell(cell: str, path: Path, row: int, column: str) -> float:
     try:
         v = float(cell)
     except ValueError:
-        _fail(f"demonstration CSV: {path}: row {row}, column '{column}': expected a number, got {cell!r}")
+        input_error(f"demonstration CSV: {path}: row {row}, column '{column}': expected a number, got {cell!r}")
     if not math.isfinite(v):
-        _fail(f"demonstration CSV: {path}: row {row}, column '{column}': expected a finite number, got {cell!r}")
+        input_error(f"demonstration CSV: {path}: row {row}, column '{column}': expected a finite number, got {cell!r}")
     return v
 
 
-def _read_demo_csv(path: Path, robot: Robot) -> tuple[np.ndarray, np.ndarray | None, float]:
+def read_demo_csv(path: Path, robot: Robot) -> tuple[np.ndarray, np.ndarray | None, float]:
     """(samples (T, D) on a uniform time grid, context (S,) or None, duration) of one CSV demonstration."""
-    text = _read_text(path, "demonstration CSV").lstrip("\ufeff")  # spreadsheet exports may start with a BOM
+    text = read_text_file(path, "demonstration CSV").lstrip("\ufeff")  # spreadsheet exports may start with a BOM
     rows = [r for r in csv.reader(text.splitlines()) if r and not r[0].lstrip().startswith("#")]
     if not rows:
-        _fail(f"demonstration CSV: {path}: the file is empty")
+        input_error(f"demonstration CSV: {path}: the file is empty")
     header = [h.strip() for h in rows[0]]
     if all(_is_number(h) for h in header):
-        _fail(f"demonstration CSV: {path}: expected a header row (time, joint names...), got numbers {header[:4]}")
+        input_error(f"demonstration CSV: {path}: expected a header row (time, joint names...), got numbers {header[:4]}")
     if len(header) == 1 and any(sep in header[0] for sep in ";\t|"):
         sep = next(c for c in ";\t|" if c in header[0])
-        _fail(f"demonstration CSV: {path}: the columns are separated by {sep!r}; tgo reads comma-separated files")
+        input_error(f"demonstration CSV: {path}: the columns are separated by {sep!r}; tgo reads comma-separated files")
     if len(set(header)) != len(header):
-        _fail(f"demonstration CSV: {path}: repeated column names in the header {header}")
+        input_error(f"demonstration CSV: {path}: repeated column names in the header {header}")
     body = rows[1:]
     if len(body) < 2:
-        _fail(f"demonstration CSV: {path}: expected at least 2 samples, got {len(body)}")
+        input_error(f"demonstration CSV: {path}: expected at least 2 samples, got {len(body)}")
     for r, row in enumerate(body, start=2):
         if len(row) != len(header):
-            _fail(f"demonstration CSV: {path}: row {r} has {len(row)} values, the header has {len(header)}")
+            input_error(f"demonstration CSV: {path}: row {r} has {len(row)} values, the header has {len(header)}")
     values = np.array([[_float_cell(c, path, r, header[k]) for k, c in enumerate(row)]
                        for r, row in enumerate(body, start=2)])
     lower = [h.lower() for h in header]
     tcols = [k for k, h in enumerate(lower) if h in TIME_COLUMNS]
     if len(tcols) != 1:
-        _fail(f"demonstration CSV: {path}: expected one time column named 'time' or 't', got columns {header}")
+        input_error(f"demonstration CSV: {path}: expected one time column named 'time' or 't', got columns {header}")
     ccols = [k for k, h in enumerate(header) if _CONTEXT_COLUMN.match(h)]
     jcols = [k for k in range(len(header)) if k not in tcols and k not in ccols]
     names = [header[k] for k in jcols]
     if set(names) == set(robot.joint_names) and len(names) == robot.dof:
         jcols = [jcols[names.index(n)] for n in robot.joint_names]
     elif len(jcols) != robot.dof:
-        _fail(f"demonstration CSV: {path}: expected {robot.dof} joint columns for robot '{robot.name}' "
+        input_error(f"demonstration CSV: {path}: expected {robot.dof} joint columns for robot '{robot.name}' "
               f"({robot.joint_names}), got {len(jcols)}: {names}")
     elif set(names) & set(robot.joint_names):
         missing = sorted(set(robot.joint_names) - set(names))
-        _fail(f"demonstration CSV: {path}: joint columns {names} name some of the robot's joints but not all "
+        input_error(f"demonstration CSV: {path}: joint columns {names} name some of the robot's joints but not all "
               f"(missing {missing})")
     t = values[:, tcols[0]]
     dt = np.diff(t)
     if (dt <= 0).any():
         r = int(np.flatnonzero(dt <= 0)[0]) + 3
-        _fail(f"demonstration CSV: {path}: the time column must increase strictly, it does not at row {r} "
+        input_error(f"demonstration CSV: {path}: the time column must increase strictly, it does not at row {r} "
               f"({t[r - 3]:.6g} -> {t[r - 2]:.6g})")
     q = uniform_in_time(t, values[:, jcols])
     context = None
     if ccols:
         c = values[:, ccols]
         if np.ptp(c, axis=0).max() > 1e-12 * max(1.0, np.abs(c).max()):
-            _fail(f"demonstration CSV: {path}: context columns {[header[k] for k in ccols]} must be constant over the rows")
+            input_error(f"demonstration CSV: {path}: context columns {[header[k] for k in ccols]} must be constant over the rows")
         context = c[0]
     return q, context, float(t[-1] - t[0])
 
@@ -149,22 +150,22 @@ def plain_npz_demonstrations(path: Path, data: dict[str, np.ndarray], array: str
     hint = f"name the demonstration array as {path}:ARRAY"
     if array is not None:
         if array not in data:
-            _fail(f"{where}: no array '{array}', the file has {list(data)}")
+            input_error(f"{where}: no array '{array}', the file has {list(data)}")
         arrays = {array: data[array]}
     else:
-        arrays = {k: v for k, v in data.items() if k != _CONTEXTS_KEY}
+        arrays = {k: v for k, v in data.items() if k != CONTEXTS_KEY}
     for k, v in arrays.items():
         if v.dtype.kind not in "fiu":
-            _fail(f"{where}: array '{k}' holds {v.dtype}, expected numbers; {hint}")
+            input_error(f"{where}: array '{k}' holds {v.dtype}, expected numbers; {hint}")
         if v.ndim not in (2, 3):
-            _fail(f"{where}: array '{k}' has shape {v.shape}: expected one (M, N, D) array or one (T, D) array "
+            input_error(f"{where}: array '{k}' has shape {v.shape}: expected one (M, N, D) array or one (T, D) array "
                   f"per demonstration; {hint}")
     if not arrays:
-        _fail(f"{where}: the file holds no demonstration arrays")
+        input_error(f"{where}: the file holds no demonstration arrays")
     three = [k for k, v in arrays.items() if v.ndim == 3]
     if three and len(arrays) > 1:
         shapes = ", ".join(f"'{k}' {v.shape}" for k, v in arrays.items())
-        _fail(f"{where}: ambiguous: it holds {shapes}; keep one (M, N, D) array, or {hint}")
+        input_error(f"{where}: ambiguous: it holds {shapes}; keep one (M, N, D) array, or {hint}")
     if three:
         (key,) = three
         trajs, names = list(arrays[key]), [f"{key}[{i}]" for i in range(len(arrays[key]))]
@@ -176,22 +177,22 @@ def plain_npz_demonstrations(path: Path, data: dict[str, np.ndarray], array: str
     for name, t in zip(names, trajs):
         if t.shape[-1] != dof:
             who = f" for robot '{robot.name}'" if robot is not None else f" (as '{names[0]}')"
-            _fail(f"{where}: expected {dof} joints{who}, '{name}' has {t.shape[-1]} (shape {t.shape})")
+            input_error(f"{where}: expected {dof} joints{who}, '{name}' has {t.shape[-1]} (shape {t.shape})")
         if not np.isfinite(t).all():
             i, j = _first_nonfinite_sample(t)
             joint = f"joint '{robot.joint_names[j]}'" if robot is not None else f"joint {j}"
-            _fail(f"{where}: demonstration '{name}': expected finite values, got {t[i, j]} at sample {i} ({joint})")
+            input_error(f"{where}: demonstration '{name}': expected finite values, got {t[i, j]} at sample {i} ({joint})")
     if len(trajs) < 2:
-        _fail(f"{where}: expected at least 2 demonstrations, got {len(trajs)} ({read_as})")
-    contexts = data.get(_CONTEXTS_KEY)
+        input_error(f"{where}: expected at least 2 demonstrations, got {len(trajs)} ({read_as})")
+    contexts = data.get(CONTEXTS_KEY)
     if contexts is not None:
         if contexts.dtype.kind not in "fiu" or contexts.ndim != 2 or contexts.shape[0] != len(trajs):
-            _fail(f"{where}: array 'contexts' {contexts.dtype} {contexts.shape}: expected (M, S) with M={len(trajs)}")
+            input_error(f"{where}: array 'contexts' {contexts.dtype} {contexts.shape}: expected (M, S) with M={len(trajs)}")
         read_as += f", 'contexts' {contexts.shape} as their contexts"
     try:
         demos = Demonstrations(trajs, contexts, names=names, metadata={"read_as": f"{path}: read {read_as}"})
     except ValueError as exc:
-        _fail(f"{where}: {exc}")
+        input_error(f"{where}: {exc}")
     return demos, f"{path}: read {read_as}"
 
 
@@ -209,7 +210,7 @@ def _bag_demonstrations(paths: list[Path], robot: Robot, topic: str | None, spli
         try:
             segments = read_demonstrations(p, robot.joint_names, topic, split_gap, trim_still)
         except ValueError as exc:
-            _fail(str(exc))
+            input_error(str(exc))
         for k, seg in enumerate(segments):
             trajs.append(uniform_in_time(seg.t, seg.q))
             names.append(p.stem if len(segments) == 1 else f"{p.stem}_{k}")
@@ -220,7 +221,7 @@ def _bag_demonstrations(paths: list[Path], robot: Robot, topic: str | None, spli
             note += f", {seg.skipped} message(s) without all of the robot's joints skipped"
         notes.append(note)
     if len(trajs) < 2:
-        _fail(f"demonstrations: expected at least 2 demonstrations, got {len(trajs)} from {[str(p) for p in paths]}; "
+        input_error(f"demonstrations: expected at least 2 demonstrations, got {len(trajs)} from {[str(p) for p in paths]}; "
               "give more bags, or --split-gap to split one bag at its pauses")
     return Demonstrations(trajs, names=names, metadata={"durations_s": durations, "read_as": "; ".join(notes)})
 
@@ -247,61 +248,61 @@ def load_demonstrations(
 
     paths = [Path(p) for p in paths]
     if not paths:
-        _fail("demonstrations: no file given")
+        input_error("demonstrations: no file given")
     bags = [p for p in paths if is_bag(p)]
     npz = [p for p in paths if npz_array_name(p)[0].suffix.lower() == ".npz"]
     if bags:
         if len(bags) != len(paths):
-            _fail(f"demonstrations: give ROS bags or other files, not both, got {[str(p) for p in paths]}")
+            input_error(f"demonstrations: give ROS bags or other files, not both, got {[str(p) for p in paths]}")
         for p in paths:
             if not p.exists():
-                _fail(f"demonstrations: file not found: {p}")
+                input_error(f"demonstrations: file not found: {p}")
         demos = _bag_demonstrations(paths, robot, topic, split_gap, trim_still)
     elif topic is not None or split_gap is not None:
-        _fail(f"demonstrations: --topic and --split-gap apply to ROS bags, got {[str(p) for p in paths]}")
+        input_error(f"demonstrations: --topic and --split-gap apply to ROS bags, got {[str(p) for p in paths]}")
     elif npz:
         if len(paths) != 1:
-            _fail(f"demonstrations: give one .npz file or several CSV files, got {[str(p) for p in paths]}")
+            input_error(f"demonstrations: give one .npz file or several CSV files, got {[str(p) for p in paths]}")
         path, array = npz_array_name(paths[0])
-        _existing(path, "demonstrations")
+        existing_file(path, "demonstrations")
         try:
             data = read_npz(path, "demonstrations")
         except ValueError as exc:
-            _fail(str(exc))
+            input_error(str(exc))
         if array is None and any(k in data for k in _NATIVE_KEYS):
             try:
                 demos = Demonstrations.load(path)
             except ValueError as exc:
-                _fail(str(exc))
+                input_error(str(exc))
         else:
             demos, _ = plain_npz_demonstrations(path, data, array, robot)
         if demos.dof != robot.dof:
-            _fail(f"demonstrations: {paths[0]}: expected {robot.dof} joints for robot '{robot.name}', the file has {demos.dof}")
+            input_error(f"demonstrations: {paths[0]}: expected {robot.dof} joints for robot '{robot.name}', the file has {demos.dof}")
     else:
         other = [p for p in paths if p.suffix.lower() != ".csv"]
         if other:
-            _fail(f"demonstrations: unsupported file type '{other[0].suffix}' ({other[0]}), expected .npz, .csv or a ROS bag (.bag, .db3, .mcap)")
+            input_error(f"demonstrations: unsupported file type '{other[0].suffix}' ({other[0]}), expected .npz, .csv or a ROS bag (.bag, .db3, .mcap)")
         if len(paths) < 2:
-            _fail(f"demonstrations: expected at least 2 demonstrations (one CSV file each), got 1 ({paths[0]})")
-        read = [_read_demo_csv(p, robot) for p in paths]
+            input_error(f"demonstrations: expected at least 2 demonstrations (one CSV file each), got 1 ({paths[0]})")
+        read = [read_demo_csv(p, robot) for p in paths]
         has_ctx = [c is not None for _, c, _ in read]
         if any(has_ctx) and not all(has_ctx):
-            _fail(f"demonstrations: context columns in {[str(p) for p, h in zip(paths, has_ctx) if h]} but not in "
+            input_error(f"demonstrations: context columns in {[str(p) for p, h in zip(paths, has_ctx) if h]} but not in "
                   f"{[str(p) for p, h in zip(paths, has_ctx) if not h]}; give a context for every demonstration or none")
         if all(has_ctx):
             dims = {len(c) for _, c, _ in read}
             if len(dims) != 1:
-                _fail(f"demonstrations: the CSV files have contexts of different sizes {sorted(dims)}")
+                input_error(f"demonstrations: the CSV files have contexts of different sizes {sorted(dims)}")
         contexts = np.stack([c for _, c, _ in read]) if all(has_ctx) else None
         try:
             demos = Demonstrations([q for q, _, _ in read], contexts, names=[p.stem for p in paths],
                                    metadata={"durations_s": [d for _, _, d in read]})
         except ValueError as exc:
-            _fail(str(exc))
+            input_error(str(exc))
     dups = duplicate_demonstrations(demos)
     if dups:
         i, j = dups[0]
-        _fail(f"demonstrations: '{demos.names[j]}' duplicates '{demos.names[i]}' (identical samples); "
+        input_error(f"demonstrations: '{demos.names[j]}' duplicates '{demos.names[i]}' (identical samples); "
               "a repeated demonstration fakes certainty in the distribution, remove it")
     return demos
 
@@ -311,24 +312,18 @@ def parse_context(values: Sequence[float] | None, demos: Demonstrations) -> tupl
     S = demos.context_dim
     if values is None:
         if S is not None:
-            _fail(f"context: the demonstrations carry {S}-D contexts; pass --context with {S} values "
+            input_error(f"context: the demonstrations carry {S}-D contexts; pass --context with {S} values "
                   f"(demonstrated range {_range(demos.contexts)})")
         return None, []
     c = np.asarray(values, dtype=np.float64)
     if S is None:
-        _fail("context: the demonstrations carry no contexts, so a plan cannot be conditioned on one; drop --context")
+        input_error("context: the demonstrations carry no contexts, so a plan cannot be conditioned on one; drop --context")
     if c.shape != (S,):
-        _fail(f"context: expected {S} values (the demonstrations' context dimension), got {len(c)}")
+        input_error(f"context: expected {S} values (the demonstrations' context dimension), got {len(c)}")
     if not np.isfinite(c).all():
-        _fail(f"context: expected finite values, got {c.tolist()}")
-    lo, hi = demos.contexts.min(0), demos.contexts.max(0)
-    span = np.maximum(hi - lo, 1e-9)
-    warnings = []
-    outside = (c < lo - 0.25 * span) | (c > hi + 0.25 * span)
-    if outside.any():
-        warnings.append(f"context {c.tolist()} lies outside the demonstrated range {_range(demos.contexts)}: "
-                        "the conditional distribution extrapolates (it follows the nearest demonstrations)")
-    return torch.as_tensor(c), warnings
+        input_error(f"context: expected finite values, got {c.tolist()}")
+    outside = outside_range(demos.contexts, c)  # the rule of TrajectoryDistribution.condition's warning
+    return torch.as_tensor(c), [] if outside is None else [outside]
 
 
 def _range(c: np.ndarray) -> str:

@@ -24,41 +24,41 @@ class InputError(ValueError):
     """A user input that cannot be used; ``str(err)`` is the one message to show."""
 
 
-def _fail(message: str) -> None:
+def input_error(message: str) -> None:
     raise InputError(message)
 
 
-def _read_bytes(path: Path, what: str) -> bytes:
+def read_bytes_file(path: Path, what: str) -> bytes:
     if not path.exists():
-        _fail(f"{what}: file not found: {path}")
+        input_error(f"{what}: file not found: {path}")
     if not path.is_file():
-        _fail(f"{what}: not a file: {path}")
+        input_error(f"{what}: not a file: {path}")
     try:
         return path.read_bytes()
     except OSError as exc:
-        _fail(f"{what}: {path}: cannot read it ({exc.strerror})")
+        input_error(f"{what}: {path}: cannot read it ({exc.strerror})")
 
 
-def _read_text(path: Path, what: str) -> str:
+def read_text_file(path: Path, what: str) -> str:
     try:
-        return _read_bytes(path, what).decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")
+        return read_bytes_file(path, what).decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")
     except UnicodeDecodeError:
-        _fail(f"{what}: {path}: not a text file (cannot decode it as UTF-8)")
+        input_error(f"{what}: {path}: not a text file (cannot decode it as UTF-8)")
 
 
 def read_yaml(path: Path, what: str) -> Any:
-    text = _read_text(path, what)
+    text = read_text_file(path, what)
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark is not None else ""
-        _fail(f"{what}: {path}: not valid YAML{where}: {getattr(exc, 'problem', None) or exc}")
+        input_error(f"{what}: {path}: not valid YAML{where}: {getattr(exc, 'problem', None) or exc}")
     return data
 
 
-def _existing(path, what: str) -> Path:
+def existing_file(path, what: str) -> Path:
     p = Path(path)
     if not p.is_file():
-        _fail(f"{what}: file not found: {p}")
+        input_error(f"{what}: file not found: {p}")
     return p

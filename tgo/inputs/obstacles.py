@@ -18,7 +18,7 @@ Example::
     from tgo.inputs import collisions, load_obstacles
     robot = tgo.Robot.builtin("panda")
     obstacles = load_obstacles(robot, primitives=["table.yaml"])
-    collisions(robot, obstacles, torch.tensor(tgo.robot.robot.PANDA_HOME, dtype=torch.float64))   # [] when clear
+    collisions(robot, obstacles, torch.tensor(tgo.robot.builtin.PANDA_HOME, dtype=torch.float64))   # [] when clear
 """
 
 from __future__ import annotations
@@ -35,9 +35,9 @@ from torch import Tensor
 from tgo.scene.clearance import body_clearance
 from tgo.robot.robot import Robot
 from tgo.scene.scene import Scene
-from tgo.robot.urdf import rpy_matrix
+from tgo.core.rotations import rpy_matrix
 from tgo.scene.world import obstacle_scene, quaternion_matrix
-from tgo.inputs.files import _existing, _fail, read_yaml
+from tgo.inputs.files import existing_file, input_error, read_yaml
 
 __all__ = [
     "ObstacleSet",
@@ -72,28 +72,28 @@ class ObstacleSet:
 
 def _numbers(value, where: str, count: int | None = None, positive: bool = False) -> np.ndarray:
     if isinstance(value, bool) or value is None:
-        _fail(f"{where}: expected numbers, got {value!r}")
+        input_error(f"{where}: expected numbers, got {value!r}")
     try:
         a = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        _fail(f"{where}: expected numbers, got {value!r}")
+        input_error(f"{where}: expected numbers, got {value!r}")
     if a.dtype == object or not np.isfinite(a).all():
-        _fail(f"{where}: expected finite numbers, got {value!r}")
+        input_error(f"{where}: expected finite numbers, got {value!r}")
     if count is not None and a.shape != ((count,) if count > 0 else ()):
         what = "a single number" if count == 0 else f"a list of {count} number{'s' if count != 1 else ''}"
-        _fail(f"{where}: expected {what}, got {value!r}")
+        input_error(f"{where}: expected {what}, got {value!r}")
     if positive and (a <= 0).any():
-        _fail(f"{where}: expected positive values, got {value!r}")
+        input_error(f"{where}: expected positive values, got {value!r}")
     return a
 
 
 def _entries(data: dict, key: str, where: str) -> list[dict]:
     items = data.get(key) or []
     if not isinstance(items, list):
-        _fail(f"{where}: '{key}' must be a list of obstacles, got {type(items).__name__}")
+        input_error(f"{where}: '{key}' must be a list of obstacles, got {type(items).__name__}")
     for i, e in enumerate(items):
         if not isinstance(e, dict):
-            _fail(f"{where}: {key}[{i}]: expected a mapping, got {type(e).__name__}")
+            input_error(f"{where}: {key}[{i}]: expected a mapping, got {type(e).__name__}")
     return items
 
 
@@ -112,12 +112,12 @@ def _tgo_primitives(data: dict, where: str, P: int, scale: float) -> tuple[list[
         for i, e in enumerate(items):
             unknown = sorted(set(e) - allowed)
             if unknown:
-                _fail(f"{where}: {key}[{i}]: unknown key(s) {unknown}, expected some of {sorted(allowed)}")
+                input_error(f"{where}: {key}[{i}]: unknown key(s) {unknown}, expected some of {sorted(allowed)}")
             names.append(str(e.get("name", f"{key[:-1] if key != 'boxes' else 'box'} {i}")))
         if not items:
             continue
         w = lambda i, k: f"{where}: {key}[{i}] ('{names[i]}'): {k}"
-        need = lambda i, e, k: e[k] if k in e else _fail(f"{where}: {key}[{i}] ('{names[i]}'): missing key '{k}'")
+        need = lambda i, e, k: e[k] if k in e else input_error(f"{where}: {key}[{i}] ('{names[i]}'): missing key '{k}'")
         c = np.stack([_numbers(need(i, e, "center"), w(i, "center"), P) for i, e in enumerate(items)]) * scale
         if key == "spheres":
             r = np.array([_numbers(need(i, e, "radius"), w(i, "radius"), 0, True) for i, e in enumerate(items)]) * scale
@@ -127,14 +127,14 @@ def _tgo_primitives(data: dict, where: str, P: int, scale: float) -> tuple[list[
             h, R = [], []
             for i, e in enumerate(items):
                 if ("size" in e) == ("half_size" in e):
-                    _fail(f"{where}: boxes[{i}] ('{names[i]}'): give one of 'size' (full side lengths) or 'half_size'")
+                    input_error(f"{where}: boxes[{i}] ('{names[i]}'): give one of 'size' (full side lengths) or 'half_size'")
                 s = _numbers(e.get("size", e.get("half_size")), w(i, "size" if "size" in e else "half_size"), P, True)
                 h.append(s / 2 if "size" in e else s)
                 if "rpy" in e and "quaternion_wxyz" in e:
-                    _fail(f"{where}: boxes[{i}] ('{names[i]}'): give one of 'rpy' or 'quaternion_wxyz'")
+                    input_error(f"{where}: boxes[{i}] ('{names[i]}'): give one of 'rpy' or 'quaternion_wxyz'")
                 if P == 2:
                     if "quaternion_wxyz" in e:
-                        _fail(f"{where}: boxes[{i}] ('{names[i]}'): a planar box takes 'rpy: [angle]', not a quaternion")
+                        input_error(f"{where}: boxes[{i}] ('{names[i]}'): a planar box takes 'rpy: [angle]', not a quaternion")
                     a = float(_numbers(e.get("rpy", [0.0]), w(i, "rpy"), 1)[0])
                     R.append(np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]))
                 elif "quaternion_wxyz" in e:
@@ -142,21 +142,21 @@ def _tgo_primitives(data: dict, where: str, P: int, scale: float) -> tuple[list[
                         R.append(quaternion_matrix(_numbers(e["quaternion_wxyz"], w(i, "quaternion_wxyz"), 4),
                                                    w(i, "quaternion_wxyz")).numpy())
                     except ValueError as exc:
-                        _fail(str(exc))
+                        input_error(str(exc))
                 else:
                     R.append(rpy_matrix(_numbers(e.get("rpy", [0, 0, 0]), w(i, "rpy"), 3)))
             parts.append(Scene.boxes(torch.as_tensor(c), torch.as_tensor(np.stack(h) * scale), torch.as_tensor(np.stack(R))))
             labels["box"] = [f"box '{n}'" for n in names]
         else:
             if P != 3:
-                _fail(f"{where}: cylinders are 3-D obstacles; robot task space is {P}-D (use spheres or boxes)")
+                input_error(f"{where}: cylinders are 3-D obstacles; robot task space is {P}-D (use spheres or boxes)")
             r = np.array([_numbers(need(i, e, "radius"), w(i, "radius"), 0, True) for i, e in enumerate(items)]) * scale
             L = np.array([_numbers(need(i, e, "length"), w(i, "length"), 0, True) for i, e in enumerate(items)]) * scale
             ax = []
             for i, e in enumerate(items):
                 a = _numbers(e.get("axis", [0, 0, 1]), w(i, "axis"), 3)
                 if np.linalg.norm(a) < 1e-9:
-                    _fail(f"{w(i, 'axis')}: expected a nonzero direction, got {a.tolist()}")
+                    input_error(f"{w(i, 'axis')}: expected a nonzero direction, got {a.tolist()}")
                 ax.append(a / np.linalg.norm(a))
             parts.append(Scene.cylinders(torch.as_tensor(c), torch.as_tensor(r), torch.as_tensor(L / 2), torch.as_tensor(np.stack(ax))))
             labels["cylinder"] = [f"cylinder '{n}'" for n in names]
@@ -167,11 +167,11 @@ def _world_primitives(data: dict, where: str, P: int, scale: float) -> tuple[lis
     """The cuRobo / MotionBenchMaker world form {cuboid: {name: {dims, pose}}, cylinder: {...}}."""
 
     if P != 3:
-        _fail(f"{where}: the cuboid/cylinder world form is 3-D; robot task space is {P}-D")
+        input_error(f"{where}: the cuboid/cylinder world form is 3-D; robot task space is {P}-D")
     try:
         scene, names = obstacle_scene(data, where)
     except ValueError as exc:
-        _fail(str(exc))
+        input_error(str(exc))
     if scale != 1.0:
         scene = _scaled(scene, scale)
     labels, k = {}, 0
@@ -192,26 +192,26 @@ def load_primitives(path: Path, P: int, units: str | None) -> tuple[list[Scene],
     where = f"obstacles: {path}"
     data = read_yaml(path, "obstacles")
     if data is None:
-        _fail(f"{where}: the file is empty")
+        input_error(f"{where}: the file is empty")
     if not isinstance(data, dict):
-        _fail(f"{where}: expected a mapping with 'spheres', 'boxes' and/or 'cylinders', got {type(data).__name__}")
+        input_error(f"{where}: expected a mapping with 'spheres', 'boxes' and/or 'cylinders', got {type(data).__name__}")
     unit = data.get("units", units or "m")
     if unit not in UNITS:
-        _fail(f"{where}: units: expected one of {list(UNITS)}, got {unit!r}")
+        input_error(f"{where}: units: expected one of {list(UNITS)}, got {unit!r}")
     scale = UNITS[unit]
     keys = set(data) - {"units"}
     world = {"cuboid", "cylinder", "mesh", "sphere", "capsule"}
     if keys & world and not keys & set(_PRIMITIVE_KEYS):
         if keys - {"cuboid", "cylinder"}:
-            _fail(f"{where}: unsupported obstacle type(s) {sorted(keys - {'cuboid', 'cylinder'})}, expected 'cuboid' and 'cylinder'")
+            input_error(f"{where}: unsupported obstacle type(s) {sorted(keys - {'cuboid', 'cylinder'})}, expected 'cuboid' and 'cylinder'")
         parts, labels = _world_primitives(data, where, P, scale)
     else:
         unknown = sorted(keys - set(_PRIMITIVE_KEYS))
         if unknown:
-            _fail(f"{where}: unknown key(s) {unknown}, expected 'units', 'spheres', 'boxes', 'cylinders'")
+            input_error(f"{where}: unknown key(s) {unknown}, expected 'units', 'spheres', 'boxes', 'cylinders'")
         parts, labels = _tgo_primitives(data, where, P, scale)
     if not parts:
-        _fail(f"{where}: the file lists no obstacles")
+        input_error(f"{where}: the file lists no obstacles")
     return parts, labels, scale
 
 
@@ -238,9 +238,9 @@ def load_obstacles(
     from tgo.scene.pointcloud import load_point_cloud, voxel_spheres
 
     if units not in UNITS:
-        _fail(f"obstacles: units: expected one of {list(UNITS)}, got {units!r}")
+        input_error(f"obstacles: units: expected one of {list(UNITS)}, got {units!r}")
     if not (isinstance(voxel, (int, float)) and math.isfinite(voxel) and voxel > 0):
-        _fail(f"obstacles: expected a voxel size > 0 (m), got {voxel!r}")
+        input_error(f"obstacles: expected a voxel size > 0 (m), got {voxel!r}")
     P = robot.task_dim
     parts: list[Scene] = []
     labels: dict[str, list[str]] = {}
@@ -251,17 +251,17 @@ def load_obstacles(
             labels.setdefault(k, []).extend(v)
 
     for p in map(Path, point_clouds):
-        _existing(p, "point cloud")
+        existing_file(p, "point cloud")
         try:
             pts = load_point_cloud(p)
         except ValueError as exc:
             if str(exc).startswith("point cloud:"):
-                _fail(str(exc))
-            _fail(f"point cloud: {p}: cannot read it ({exc})")
+                input_error(str(exc))
+            input_error(f"point cloud: {p}: cannot read it ({exc})")
         except Exception as exc:  # numpy, trimesh and the PCD reader raise many kinds
-            _fail(f"point cloud: {p}: cannot read it ({type(exc).__name__}: {exc})")
+            input_error(f"point cloud: {p}: cannot read it ({type(exc).__name__}: {exc})")
         if len(pts) == 0:
-            _fail(f"point cloud: {p}: the file holds no (finite) points")
+            input_error(f"point cloud: {p}: the file holds no (finite) points")
         pts = pts * UNITS[units]
         if units == "m" and (w := millimetre_warning(pts, f"point cloud {p}", "pass --units mm if it is")):
             warnings.append(w)
@@ -313,7 +313,7 @@ def check_obstacle_units(robot: Robot, obstacles: ObstacleSet, point_clouds: Seq
     guess = (f"the coordinates look like {unit} read as metres: pass --units {'mm' if unit == 'millimetres' else 'cm'} "
              f"for a point cloud, or write 'units: {'mm' if unit == 'millimetres' else 'cm'}' in an obstacle YAML"
              if unit else "the obstacles may be given in another frame than the robot's base")
-    _fail(f"obstacles: the nearest obstacle ({' and '.join(sources)}) is {nearest:.4g} m from the base of robot "
+    input_error(f"obstacles: the nearest obstacle ({' and '.join(sources)}) is {nearest:.4g} m from the base of robot "
           f"'{robot.name}', more than {UNIT_CHECK_REACHES:g}x its reach ({reach:.3g} m), so none can touch the robot; "
           f"{guess}; pass --units m to plan with them as they are")
 
@@ -328,7 +328,7 @@ def collisions(robot: Robot, obstacles: ObstacleSet, q: Tensor, limit: int = 5) 
     """Descriptions of the body spheres of configuration ``q`` (D,) that touch or penetrate an
     obstacle (signed distance minus sphere radius <= 0), deepest first, at most ``limit``."""
     scene = obstacles.scene
-    x = robot.kinematics(q.reshape(1, -1).to(torch.float64), validate=False).positions[0, 1:]  # (U, P)
+    x = robot.kinematic_state(q.reshape(1, -1).to(torch.float64), validate=False).positions[0, 1:]  # (U, P)
     radii = robot.radii(x)
     hits = []
     for kind, params in scene.primitives.items():

@@ -40,7 +40,7 @@ __all__ = [
 ]
 
 
-def _check_band(band: Tensor) -> tuple[int, int]:
+def check_band(band: Tensor) -> tuple[int, int]:
     """Validate a band tensor (..., p+1, n); return (p, n)."""
     if not isinstance(band, Tensor) or band.dim() < 2:
         raise ValueError(f"band must be a tensor of shape (..., p+1, n), got {getattr(band, 'shape', type(band))}")
@@ -51,7 +51,7 @@ def _check_band(band: Tensor) -> tuple[int, int]:
     return band.shape[-2] - 1, band.shape[-1]
 
 
-def _band_mask(band: Tensor) -> Tensor:
+def band_mask(band: Tensor) -> Tensor:
     """Zero the unused entries band[..., k, i] with i < k."""
     p1, n = band.shape[-2:]
     k = torch.arange(p1, device=band.device)[:, None]
@@ -59,7 +59,7 @@ def _band_mask(band: Tensor) -> Tensor:
     return band * (i >= k)
 
 
-def _as_matrix(b: Tensor, band: Tensor, n: int) -> tuple[Tensor, bool]:
+def as_matrix(b: Tensor, band: Tensor, n: int) -> tuple[Tensor, bool]:
     """b (..., n) or (..., n, R) -> ((..., n, R), was_vector). Vector iff b.dim() == band.dim() - 1."""
     vector = b.dim() == band.dim() - 1
     if vector:
@@ -87,7 +87,7 @@ def banded_from_dense(A: Tensor, p: int) -> Tensor:
 
 def banded_to_dense(band: Tensor) -> Tensor:
     """Lower band form (..., p+1, n) -> dense symmetric (..., n, n)."""
-    p, n = _check_band(band)
+    p, n = check_band(band)
     A = torch.diag_embed(band[..., 0, :])  # (..., n, n)
     for k in range(1, min(p, n - 1) + 1):
         off = torch.diag_embed(band[..., k, k:], offset=-k)  # (..., n, n), strictly lower
@@ -97,8 +97,8 @@ def banded_to_dense(band: Tensor) -> Tensor:
 
 def banded_matvec(band: Tensor, x: Tensor) -> Tensor:
     """A @ x from band form: band (..., p+1, n), x (..., n, R) or (..., n) -> same shape as x."""
-    p, n = _check_band(band)
-    x, vector = _as_matrix(x, band, n)
+    p, n = check_band(band)
+    x, vector = as_matrix(x, band, n)
     y = band[..., 0, :, None] * x  # (..., n, R)
     for k in range(1, min(p, n - 1) + 1):
         a = band[..., k, k:, None]  # (..., n-k, 1): A[i, i-k] for i >= k
@@ -107,7 +107,7 @@ def banded_matvec(band: Tensor, x: Tensor) -> Tensor:
     return y.squeeze(-1) if vector else y
 
 
-def _check_block_band(band: Tensor) -> tuple[int, int, int]:
+def check_block_band(band: Tensor) -> tuple[int, int, int]:
     """Validate a block band tensor (..., b+1, n, D, D); return (b, n, D)."""
     if not isinstance(band, Tensor) or band.dim() < 4 or band.shape[-1] != band.shape[-2]:
         raise ValueError(
@@ -120,7 +120,7 @@ def _check_block_band(band: Tensor) -> tuple[int, int, int]:
     return band.shape[-4] - 1, band.shape[-3], band.shape[-1]
 
 
-def _as_block_matrix(x: Tensor, n: int, D: int, batch_rank: int) -> tuple[Tensor, bool]:
+def as_block_matrix(x: Tensor, n: int, D: int, batch_rank: int) -> tuple[Tensor, bool]:
     """x (..., n, D) or (..., n, D, R) -> ((..., n, D, R), was_vector). Decided by the trailing
     shape; when both readings fit (n == D), x is a vector iff it has ``batch_rank`` batch dims."""
     if not isinstance(x, Tensor):
@@ -154,7 +154,7 @@ def block_banded_from_dense(A: Tensor, D: int, b: int) -> Tensor:
 
 def block_banded_to_dense(band: Tensor) -> Tensor:
     """Lower block-band form (..., b+1, n, D, D) -> dense symmetric (..., nD, nD)."""
-    b, n, D = _check_block_band(band)
+    b, n, D = check_block_band(band)
     blocks = band.new_zeros(*band.shape[:-4], n, D, n, D)  # blocks[..., i, :, j, :] = A_ij
     for k in range(min(b, n - 1) + 1):
         lower = band[..., k, k:, :, :]  # (..., n-k, D, D): A_{i, i-k}
@@ -167,8 +167,8 @@ def block_banded_to_dense(band: Tensor) -> Tensor:
 def block_banded_matvec(band: Tensor, x: Tensor) -> Tensor:
     """A @ x from lower block-band form: band (..., b+1, n, D, D), x (..., n, D) or
     (..., n, D, R) -> same shape as x (batch dims broadcast)."""
-    b, n, D = _check_block_band(band)
-    x, vector = _as_block_matrix(x, n, D, band.dim() - 4)
+    b, n, D = check_block_band(band)
+    x, vector = as_block_matrix(x, n, D, band.dim() - 4)
     y = band[..., 0, :, :, :] @ x  # (..., n, D, R)
     for k in range(1, min(b, n - 1) + 1):
         lower = band[..., k, k:, :, :]  # (..., n-k, D, D): A_{i, i-k}, i >= k

@@ -54,7 +54,7 @@ import functools
 import torch
 from torch import Tensor
 
-from tgo.linalg.band_storage import _as_block_matrix, _as_matrix, _band_mask, _check_band, _check_block_band
+from tgo.linalg.band_storage import as_block_matrix, as_matrix, band_mask, check_band, check_block_band
 from tgo.linalg.band_storage import banded_from_dense, banded_matvec, banded_to_dense
 from tgo.linalg.band_storage import block_banded_from_dense, block_banded_matvec, block_banded_to_dense
 from tgo.linalg.prefix_scan import reverse_operators, scan, scan_operators, sequential_solve
@@ -81,8 +81,8 @@ class BandedCholesky:
     """
 
     def __init__(self, band: Tensor):
-        p, n = _check_band(band)
-        A = _band_mask(band)  # ignore the unused corner entries
+        p, n = check_band(band)
+        A = band_mask(band)  # ignore the unused corner entries
         L = torch.zeros_like(A)  # (..., p+1, n)
         piv = A.new_zeros(*A.shape[:-2], n)  # (..., n): pivot before sqrt
         for i in range(n):
@@ -136,7 +136,7 @@ class BandedCholesky:
 
     def _rhs(self, b: Tensor) -> tuple[Tensor, bool]:
         """b as (..., n, R) in the promoted dtype of L and b, and whether it was a vector."""
-        b, vector = _as_matrix(b, self.L, self.n)
+        b, vector = as_matrix(b, self.L, self.n)
         return b.to(torch.promote_types(self.L.dtype, b.dtype)), vector
 
     def solve(self, b: Tensor) -> Tensor:
@@ -278,7 +278,7 @@ class BlockBandedCholesky:
     """
 
     def __init__(self, band: Tensor, check: bool = True):
-        b, n, D = _check_block_band(band)
+        b, n, D = check_block_band(band)
         batch = band.shape[:-4]
         self.n, self.D, self.b = n, D, b
         if b == 0:
@@ -374,7 +374,7 @@ class BlockBandedCholesky:
         the rows in their original order, with a zero row in front and, where needed, behind."""
         n, D = self.n, self.D
         factors, base = next(iter(self._factors.values()))
-        rhs, vector = _as_block_matrix(rhs, n, D, base.dim() - (3 if self.b == 0 else 2))
+        rhs, vector = as_block_matrix(rhs, n, D, base.dim() - (3 if self.b == 0 else 2))
         dtype = torch.promote_types(base.dtype, rhs.dtype)
         if dtype not in self._factors:
             self._factors[dtype] = ([Z.to(dtype) for Z in factors], base.to(dtype))

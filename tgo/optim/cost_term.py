@@ -13,7 +13,7 @@ pass for every term) and an ``order``:
   second-order step (``curvature``, (B, b+1, N, D, D), lower block-band form:
   ``curvature[:, k, i]`` is the D×D block of waypoints i and i−k; see :mod:`tgo.linalg.band_storage`).
 
-Public conveniences on every term: ``forward(traj) -> (B,)``, ``functional_gradient(traj) ->
+Public conveniences on every term: ``forward(traj) -> (B,)``, ``grad(traj) ->
 (B, N, D)`` (rows 0 and N−1 zero) and ``curvature(traj) -> (B, b+1, N, D, D)``. The built-in
 terms live in :mod:`tgo.optim.costs`, which exports these names as well.
 
@@ -104,7 +104,7 @@ class TrajectoryKinematics:
         if robot is None:
             return cls(traj, subsamples, None)
         fine = upsample(traj, subsamples)
-        return cls(traj, subsamples, robot.kinematics(fine, validate=validate))
+        return cls(traj, subsamples, robot.kinematic_state(fine, validate=validate))
 
     @property
     def dt(self) -> float:
@@ -137,8 +137,7 @@ class TrajectoryKinematics:
         """Positional Jacobian (B, N, P, D) of one point (0: the end effector) at the waypoints."""
         st = self.state.every(self.subsamples)
         J = st.jacobian_world(point)  # (B, N, 3, D)
-        axes = st.robot.task_axes
-        return J if axes == (0, 1, 2) else J[..., list(axes), :]
+        return J if st.layout.full_task_space else J[..., st.layout.task_index, :]
 
     def sample_curvature(self, H: Tensor) -> Tensor:
         """Per-sample joint-space curvatures H (B, Nf, D, D) -> the waypoint block band
@@ -170,7 +169,7 @@ class TrajectoryKinematics:
         return band
 
 
-def _zero_ends(g: Tensor) -> Tensor:
+def zero_ends(g: Tensor) -> Tensor:
     g = g.clone()
     g[:, 0] = 0
     g[:, -1] = 0
@@ -223,7 +222,7 @@ class CostTerm(nn.Module):
     def forward(self, traj: Tensor) -> Tensor:
         return self.evaluate(self._kinematics(traj), order=0).cost
 
-    def functional_gradient(self, traj: Tensor) -> Tensor:
+    def grad(self, traj: Tensor) -> Tensor:
         """The gradient (B, N, D) that the planner uses (rows 0 and N−1 zero)."""
         tk = self._kinematics(traj.detach())
         ev = self.evaluate(tk, order=1)
@@ -232,7 +231,7 @@ class CostTerm(nn.Module):
             g = g + tk.joint_gradient(ev.point_gradient)
         if ev.joint_gradient is not None:
             g = g + ev.joint_gradient
-        return _zero_ends(g)
+        return zero_ends(g)
 
     def curvature(self, traj: Tensor) -> Tensor | None:
         """The Gauss–Newton curvature (B, b+1, N, D, D) over all waypoints (None: zero)."""

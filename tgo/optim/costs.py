@@ -17,17 +17,20 @@ Example::
     robot = tgo.Robot.builtin("planar3")
     traj = torch.zeros(1, 40, 3, dtype=torch.float64)
     smooth = tgo.SmoothnessCost()
-    c, g, H = smooth(traj), smooth.functional_gradient(traj), smooth.curvature(traj)   # (1,), (1, 40, 3), (1, 2, 40, 3, 3)
+    c, g, H = smooth(traj), smooth.grad(traj), smooth.curvature(traj)   # (1,), (1, 40, 3), (1, 2, 40, 3, 3)
 """
 
 from __future__ import annotations
+
+import math
+import numbers
 
 import torch
 from torch import Tensor
 
 from tgo.linalg.band_storage import add_bands
 from tgo.scene.clearance import body_clearance
-from tgo.optim.cost_term import CostTerm, TermEvaluation, TrajectoryKinematics, _zero_ends
+from tgo.optim.cost_term import CostTerm, TermEvaluation, TrajectoryKinematics, zero_ends
 from tgo.robot.robot import Robot
 from tgo.scene.scene import Scene
 from tgo.core.trajectory import time_step, upsample
@@ -157,7 +160,8 @@ class ObstacleCost(CostTerm):
 
     The cost is evaluated on the trajectory upsampled ``subsamples`` times, so obstacles are
     seen between waypoints as well. ``margin`` is a float or a tensor (B, N, U) of per-waypoint,
-    per-body-sphere margins (the paper's ε·σ_u^max(t), floored by a minimum margin); it is
+    per-body-sphere margins in metres, each finite and > 0 since eq. 16 divides by it (the
+    paper's ε·σ_u^max(t), floored by a minimum margin); it is
     interpolated to the fine samples.
 
     Gradient: with ``gradient="exact"`` (the default) the exact gradient of the discretized
@@ -180,6 +184,12 @@ class ObstacleCost(CostTerm):
             raise ValueError(f"obstacle cost: scene is {scene.dim}-D but robot '{robot.name}' works in {robot.task_dim}-D")
         if gradient not in OBSTACLE_GRADIENTS:
             raise ValueError(f"obstacle cost: expected gradient in {list(OBSTACLE_GRADIENTS)}, got '{gradient}'")
+        if isinstance(margin, Tensor):  # eq. 16 divides by the margin: it must be > 0 everywhere
+            if margin.numel() and not bool((torch.isfinite(margin) & (margin > 0)).all()):
+                bad = margin[~(torch.isfinite(margin) & (margin > 0))]
+                raise ValueError(f"obstacle cost: expected margin > 0 (m, finite), got a smallest margin of {float(bad.min())}")
+        elif isinstance(margin, bool) or not isinstance(margin, numbers.Real) or not math.isfinite(margin) or margin <= 0:
+            raise ValueError(f"obstacle cost: expected margin > 0 (m, finite), got {margin}")
         self.margin = margin
         self.gradient = gradient
         # the cost vanishes beyond the margin: distances are needed exactly only within the largest
@@ -290,19 +300,19 @@ def manipulability(state, grad: bool = True) -> tuple[Tensor, Tensor | None, Ten
     Jacobian (J_j = z_j × (p − o_j) for a revolute joint, z_j for a prismatic one)
     ∂J_j/∂q_i = z_i × J_j if joint i is j or an ancestor of j (and revolute), z_j × J_i if j is a
     strict ancestor of i (and revolute), else 0."""
-    r = state.robot._consts(state.points_world)
+    r = state.layout
     J3 = state.jacobian_world(0, per_motion=True)  # (..., 3, M): M = D without mimic joints
-    J = state.to_joints(J3[..., r["task_axes"], :])  # (..., P, D)
+    J = state.to_joints(J3[..., r.task_index, :])  # (..., P, D)
     det = torch.linalg.det(J @ J.transpose(-1, -2))
     man = torch.sqrt(det.clamp_min(0) + MANIP_EPS)
     if not grad:
         return man, None, J
     G3 = torch.zeros_like(J3)
-    G3[..., r["task_axes"], :] = state.from_joints(adjugate(J @ J.transpose(-1, -2)) @ J)  # (..., 3, M)
+    G3[..., r.task_index, :] = state.from_joints(adjugate(J @ J.transpose(-1, -2)) @ J)  # (..., 3, M)
     z = state.joint_axes.permute(1, 0, 2).reshape(*J3.shape[:-2], -1, 3)  # (..., M, 3)
     Jc, Gc = J3.transpose(-1, -2), G3.transpose(-1, -2)  # columns as vectors, (..., D, 3)
-    rev = r["is_revolute"].to(J.dtype)  # (D,)
-    anc = r["joint_ancestor"].to(J.dtype)  # (D, D): i is j or an ancestor of j
+    rev = r.is_revolute.to(J.dtype)  # (D,)
+    anc = r.joint_ancestor.to(J.dtype)  # (D, D): i is j or an ancestor of j
     strict = anc * (1 - torch.eye(anc.shape[0], dtype=J.dtype, device=J.device))
     s1 = torch.einsum("ij,...jc->...ic", anc, torch.linalg.cross(Jc, Gc, dim=-1))
     s2 = torch.einsum("ji,...jc->...ic", strict, rev[:, None] * torch.linalg.cross(Gc, z, dim=-1))
@@ -331,7 +341,7 @@ class ManipulabilityCost(CostTerm):
         self.gradient = gradient
 
     def _cost(self, traj: Tensor) -> tuple[Tensor, Tensor]:
-        st = self.robot.kinematics(traj, validate=False)
+        st = self.robot.kinematic_state(traj, validate=False)
         J = st.jacobians()[..., 0, :, :]  # (B, N, P, D)
         man = torch.sqrt(torch.linalg.det(J @ J.transpose(-1, -2)).clamp_min(0) + MANIP_EPS)
         return -man.sum(1) * time_step(traj.shape[1]), J
@@ -345,7 +355,7 @@ class ManipulabilityCost(CostTerm):
                 (g,) = torch.autograd.grad(cost.sum(), q)
             cost, J = cost.detach(), J.detach()
         else:
-            st = tk.state.every(tk.subsamples) if tk.state is not None else self.robot.kinematics(tk.traj, validate=False)
+            st = tk.state.every(tk.subsamples) if tk.state is not None else self.robot.kinematic_state(tk.traj, validate=False)
             man, dman, J = manipulability(st, order >= 1)
             cost = -man.sum(1) * dt
             if order == 0:
@@ -354,4 +364,4 @@ class ManipulabilityCost(CostTerm):
         if self.gradient == "functional":
             null = torch.eye(J.shape[-1], dtype=J.dtype, device=J.device) - torch.linalg.pinv(J) @ J  # (B, N, D, D)
             g = (null @ g[..., None]).squeeze(-1)
-        return TermEvaluation(cost, joint_gradient=_zero_ends(g))
+        return TermEvaluation(cost, joint_gradient=zero_ends(g))

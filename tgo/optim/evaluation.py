@@ -15,7 +15,7 @@ Example::
 from __future__ import annotations
 
 import types
-from typing import TYPE_CHECKING, NamedTuple
+from typing import Callable, NamedTuple
 
 import torch
 from torch import Tensor
@@ -23,10 +23,7 @@ from torch import Tensor
 from tgo.linalg.banded import BlockBandedCholesky
 from tgo.optim.cost_term import TermEvaluation, TrajectoryKinematics
 
-if TYPE_CHECKING:
-    from tgo.optim.planner import Planner
-
-__all__ = ["Evaluation", "check_term_shapes", "check_term_values", "compiled_evaluation", "compiled_or_none"]
+__all__ = ["Evaluation", "EvaluateFn", "check_term_shapes", "check_term_values", "compiled_evaluation", "compiled_or_none"]
 
 
 class Evaluation(NamedTuple):
@@ -41,26 +38,26 @@ class Evaluation(NamedTuple):
 
 
 # ---------------------------------------------------------------------- the compiled evaluation
-_COMPILED: dict = {}  # (device type, robot id, settings) -> (robot, compiled evaluation)
+_COMPILED: dict = {}  # (device type, *key) -> (kept object, compiled evaluation)
 _COMPILE_FAILED: set = set()  # device types where compiling failed: eager from then on
 
-
-def _evaluate(planner: "Planner", traj: Tensor, terms, weights: Tensor, order: int) -> Evaluation:
-    return planner.evaluate(traj, terms, weights, order)
+EvaluateFn = Callable[..., Evaluation]  # (owner, traj, terms, weights, order) -> Evaluation
 
 
-def compiled_evaluation(planner: "Planner", device: torch.device | str):
-    """``planner.evaluate`` under ``torch.compile(fullgraph=True)``, shared by every planner of
-    the process with the same robot, device type and kinematic settings (None after a failed
-    compilation on that device type). Call it as ``fn(planner, traj, terms, weights, order)``.
+def compiled_evaluation(evaluate: EvaluateFn, key: tuple, keep: object, device: torch.device | str):
+    """``evaluate`` (a plain function ``(owner, traj, terms, weights, order) -> Evaluation``, e.g.
+    :meth:`tgo.Planner.evaluate`) under ``torch.compile(fullgraph=True)``, shared by every caller of
+    the process with the same ``key`` and device type (None after a failed compilation on that
+    device type). ``keep`` (the robot whose layout the key names) is held with the compiled
+    function, so that the ``id`` in a key is never reused while the entry lives.
 
     One graph covers the whole evaluation, so there are no host synchronizations inside it and
     no graph breaks (``fullgraph``: a break is an error, not a silent split). The first call
     compiles for its shapes; a second batch size recompiles once with a dynamic batch, which
     then serves every later size (the shrinking batch of running problems, other batches),
-    and dynamo's guards recompile for another term set, dtype or evaluation order. Each robot
+    and dynamo's guards recompile for another term set, dtype or evaluation order. Each key
     gets a compiled function of its own (its own code object, so dynamo's per-function state is
-    its own): the robot's kinematic layout (frame indices, levels) is read as constants and must
+    its own): a robot's kinematic layout (frame indices, levels) is read as constants and must
     not turn into symbolic values because another robot used the same function.
 
     On CPU the C++ code is generated without SIMD (``cpp.simdlen = 1``): the innermost
@@ -71,11 +68,10 @@ def compiled_evaluation(planner: "Planner", device: torch.device | str):
     kind = torch.device(device).type
     if kind in _COMPILE_FAILED:
         return None
-    cfg = planner.config
-    key = (kind, id(planner.robot), cfg.subsamples, cfg.method, cfg.gradient)
-    if key not in _COMPILED:
-        code = _evaluate.__code__.replace(co_name=f"_evaluate_{len(_COMPILED)}")
-        fresh = types.FunctionType(code, _evaluate.__globals__, code.co_name)
+    full_key = (kind, *key)
+    if full_key not in _COMPILED:
+        code = evaluate.__code__.replace(co_name=f"{evaluate.__name__}_{len(_COMPILED)}")
+        fresh = types.FunctionType(code, evaluate.__globals__, code.co_name, evaluate.__defaults__, evaluate.__closure__)
         if kind == "cuda":
             fn = torch.compile(fresh, fullgraph=True, mode="reduce-overhead")
 
@@ -84,31 +80,33 @@ def compiled_evaluation(planner: "Planner", device: torch.device | str):
                 out = _fn(*args)
                 return Evaluation(*(None if t is None else t.clone() for t in out))
 
-            _COMPILED[key] = (planner.robot, run)  # the robot is kept alive with its key
+            _COMPILED[full_key] = (keep, run)
         else:
             options = {"cpp.simdlen": 1} if kind == "cpu" else None
-            _COMPILED[key] = (planner.robot, torch.compile(fresh, fullgraph=True, options=options))
-    return _COMPILED[key][1]
+            _COMPILED[full_key] = (keep, torch.compile(fresh, fullgraph=True, options=options))
+    return _COMPILED[full_key][1]
 
 
-def compiled_or_none(planner: "Planner", traj: Tensor, terms, weights: Tensor, order: int) -> Evaluation | None:
-    """The compiled evaluation of ``traj``, or None where it is unavailable: compiling failed on
-    this device type (from then on every planner of the process evaluates eagerly there), or the
-    planner's evaluation does not trace as one graph (that planner evaluates eagerly). Either
-    failure warns once."""
-    fn = compiled_evaluation(planner, traj.device)
+def compiled_or_none(evaluate: EvaluateFn, key: tuple, keep: object, owner, traj: Tensor, terms, weights: Tensor,
+                     order: int) -> tuple[Evaluation | None, bool]:
+    """The compiled evaluation of ``traj`` (see :func:`compiled_evaluation`), or None where it is
+    unavailable, and whether the owner's evaluation traces as one graph. Compiling may fail on
+    this device type (from then on every caller of the process evaluates eagerly there), or the
+    owner's evaluation may not trace as one graph (False: the owner should evaluate eagerly from
+    then on). Either failure warns once."""
+    fn = compiled_evaluation(evaluate, key, keep, traj.device)
     if fn is None:
-        return None
+        return None, True
     try:
-        return fn(planner, traj, terms, weights, order)
+        return fn(owner, traj, terms, weights, order), True
     except torch._dynamo.exc.BackendCompilerFailed as e:  # e.g. no working C++ compiler
         _COMPILE_FAILED.add(traj.device.type)
         _warn_eager(f"compiling failed on {traj.device.type} ({_first_line(e)}); every planner of "
                     "this process plans eagerly there from now on")
+        return None, True
     except torch._dynamo.exc.TorchDynamoException as e:  # a graph break, e.g. a user term's host sync
-        planner._eager = True
         _warn_eager(f"the evaluation does not trace as one graph ({_first_line(e)})")
-    return None
+        return None, False
 
 
 def _first_line(error: Exception) -> str:

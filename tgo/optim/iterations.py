@@ -67,19 +67,23 @@ class Steps:
         gm = (gi * chol.solve(gi)).sum((1, 2))
         return torch.where(chol.ok & torch.isfinite(gm), gm, torch.full_like(gm, float("inf")))
 
+    def _tolerance_scale(self, C: Tensor) -> Tensor:
+        """What the tolerances are relative to: max(|C|, ``cost_floor``) (B,)."""
+        return C.abs().clamp_min(self.config.cost_floor)
+
     def _converged(self, C: Tensor, gm: Tensor, decrease: Tensor) -> Tensor:
         """The convergence criterion (see :class:`PlannerConfig`) for cost C, gᵀM⁻¹g and the
         last (actual or predicted) decrease."""
-        cfg, scale = self.config, C.abs()
+        cfg, scale = self.config, self._tolerance_scale(C)
         return (gm <= cfg.gradient_tolerance * scale) & (decrease <= cfg.tolerance * scale)
 
     # ------------------------------------------------------------------ the covariant step (eq. 30)
     def _iterate(self, problem: Problem, traj, C, vals, g, eta):
         """One covariant step with a backtracking line search for a batch of problems.
         Returns the new (traj, C, vals, g), which problems stepped, the accepted (or last
-        tried) step sizes, which problems met a non-finite trial cost, the first-order
-        decrease η·gᵀM⁻¹g predicted for the last trial of the problems that did not step, and
-        the cost evaluations per problem.
+        tried) step sizes, which problems met a non-finite trial cost, which met one in every
+        trial they made, the first-order decrease η·gᵀM⁻¹g predicted for the last trial of the
+        problems that did not step, and the cost evaluations per problem.
 
         Each round evaluates ``trials_per_round`` consecutive step sizes of every problem still
         searching in one call; a problem takes the first (largest) that passes, and the trials
@@ -91,6 +95,7 @@ class Steps:
         armijo = 0.0 if cfg.gradient is GradientSource.FUNCTIONAL else cfg.armijo
         pending = torch.ones_like(C, dtype=torch.bool)
         nonfinite = torch.zeros_like(pending)
+        some_finite = torch.zeros_like(pending)  # a trial before the taken one (or any, if none is taken) was finite
         new = [traj, C, vals, g]
         trial = eta.clone()
         evaluations = torch.zeros_like(pending, dtype=torch.long)
@@ -116,6 +121,7 @@ class Steps:
             first = torch.where(ok.any(1), ok.long().argmax(1), L)  # (n,) first passing trial, L if none
             seen = torch.arange(L, device=first.device)[None] < first[:, None]  # trials before the taken one
             nonfinite = nonfinite.index_put((p,), nonfinite[p] | (seen & ~finite).any(1))
+            some_finite = some_finite.index_put((p,), some_finite[p] | (seen & finite).any(1))
             won = first < L
             acc, pick = p[won], (torch.arange(p.numel(), device=p.device) * L + first)[won]
             for k, value in enumerate((cand, Cc, vc, gc)):
@@ -127,7 +133,7 @@ class Steps:
                 break
         stepped = ~pending
         predicted = trial / cfg.backtrack * slope  # the last trial's first-order decrease (failed searches)
-        return new, stepped, trial, nonfinite, predicted, evaluations
+        return new, stepped, trial, nonfinite, nonfinite & ~some_finite, predicted, evaluations
 
     # ------------------------------------------------------------------ the LM step
     def _lm_trial(self, problem: Problem, traj: Tensor, g: Tensor, H: Tensor | None, mu: Tensor):
@@ -156,7 +162,8 @@ class Steps:
         """One covariant iteration (eq. 30 with its line search) of the problems ``idx``."""
         cfg = self.config
         C0 = s.C[idx]
-        new, stepped, trial, nonfinite, predicted, evaluations = self._iterate(problem, s.traj[idx], C0, s.vals[idx], s.g[idx], s.step[idx])
+        new, stepped, trial, nonfinite, every_nonfinite, predicted, evaluations = self._iterate(
+            problem, s.traj[idx], C0, s.vals[idx], s.g[idx], s.step[idx])
         traj, C, vals, g = new
         gm = self._metric_gradient(problem, traj, g)
         s.put(idx, traj=traj, C=C, vals=vals, g=g, gm=gm)
@@ -167,7 +174,7 @@ class Steps:
         decrease = torch.where(stepped, C0 - C, predicted)
         converged = self._converged(C, gm, decrease)
         status = torch.full_like(idx, RUNNING)
-        status = torch.where(~stepped, torch.where(nonfinite, torch.full_like(status, PlanStatus.BACKED_OFF),
+        status = torch.where(~stepped, torch.where(every_nonfinite, torch.full_like(status, PlanStatus.BACKED_OFF),
                                                    torch.full_like(status, PlanStatus.STALLED)), status)
         status = torch.where(stepped & (s.iterations[idx] >= cfg.iterations), torch.full_like(status, PlanStatus.MAX_ITERATIONS), status)
         status = torch.where(converged, torch.full_like(status, PlanStatus.CONVERGED), status)
@@ -199,7 +206,7 @@ class Steps:
         # the Newton decrement (a factorization of its own) is needed only where the decrease test
         # passes; it is computed then, for the new iterates, and +inf (unknown) stands in otherwise
         gm = torch.where(accept, torch.full_like(C, float("inf")), s.gm[idx])
-        if bool(((decrease <= cfg.tolerance * C.abs()) & torch.isinf(gm)).any()):
+        if bool(((decrease <= cfg.tolerance * self._tolerance_scale(C)) & torch.isinf(gm)).any()):
             fresh = self._metric_gradient(problem, traj, g, s.H[idx] if s.H is not None else None)
             gm = torch.where(torch.isinf(gm), fresh, gm)
         s.put(idx, traj=traj, C=C, vals=vals, g=g, gm=gm)
@@ -212,7 +219,8 @@ class Steps:
         nonfinite = ~finite & solvable
         s.backed_off = s.backed_off.index_put((idx,), s.backed_off[idx] | nonfinite)
         rejected = torch.where(accept, torch.zeros_like(idx), s.rejected[idx] + 1)
-        streak_nonfinite = torch.where(accept, torch.zeros_like(nonfinite), s.rejected_nonfinite[idx] | nonfinite)
+        # every trial of the current rejection streak non-finite (false once a finite one is rejected)
+        streak_nonfinite = ~accept & nonfinite & ((rejected == 1) | s.rejected_nonfinite[idx])
         s.rejected = s.rejected.index_put((idx,), rejected)
         s.rejected_nonfinite = s.rejected_nonfinite.index_put((idx,), streak_nonfinite)
         s.iterations = s.iterations.index_put((idx,), s.iterations[idx] + accept.long())
@@ -230,7 +238,9 @@ class Steps:
 @dataclasses.dataclass
 class State:
     """The optimizer's per-problem state (B,...) between passes. ``step`` is μ (LM) or η
-    (covariant); ``growth`` is the LM damping's next increase factor ν."""
+    (covariant); ``growth`` is the LM damping's next increase factor ν; ``rejected`` counts the
+    LM trials rejected in a row and ``rejected_nonfinite`` says whether every one of them met a
+    NaN or inf; ``backed_off`` whether any trial of the plan did."""
 
     traj: Tensor
     C: Tensor

@@ -33,7 +33,7 @@ from torch import Tensor
 
 from tgo.optim.planner import Planner
 from tgo.optim.plan_result import PlanResult
-from tgo.optim.problem import take_guide, take_scene, take_weights
+from tgo.optim.problem import take_guide, take_weights
 from tgo.scene.scene import Scene
 
 __all__ = ["MultiStartResult", "plan_multistart", "multistart_initial", "smooth_perturbations", "demo_base", "MODES"]
@@ -152,7 +152,7 @@ def _plan_in_rounds(planner: Planner, starts: Tensor, scene: Scene, guide, weigh
     while ran < planner.config.iterations and bool(active.any()):
         rows = active[problem].nonzero().squeeze(1)
         p = problem[rows]
-        res = sub.plan(traj[rows], take_scene(scene, p), take_guide(guide, p, B), take_weights(weights, p, B))
+        res = sub.plan(traj[rows], scene.take(p), take_guide(guide, p, B), take_weights(weights, p, B))
         traj[rows] = res.trajectory
         cost[rows] = res.cost[:, -1]
         ok[rows] = res.collision_free & res.within_limits
@@ -194,7 +194,7 @@ def plan_multistart(planner: Planner, init: Tensor, scene: Scene, guide=None, we
         res = None
     else:
         p = torch.arange(B, device=init.device).repeat_interleave(S)  # problem of every row
-        res = planner.plan(starts, take_scene(scene, p), take_guide(guide, p, B), take_weights(weights, p, B),
+        res = planner.plan(starts, scene.take(p), take_guide(guide, p, B), take_weights(weights, p, B),
                            callback=callback)
         traj_all, final, ok = res.trajectory, res.cost[:, -1], res.collision_free & res.within_limits
         ran = int(res.cost.shape[1] - 1)

@@ -26,7 +26,7 @@ def smoothness(traj: Tensor) -> Tensor:
 
 def deviation_profile(robot, traj: Tensor, mean_ee: Tensor) -> Tensor:
     """Per-waypoint squared end-effector deviation ‖x_e(t) − E_demo[x_e(t)]‖², (B, N)."""
-    x = robot.kinematics(traj, validate=False).positions[..., 0, :]
+    x = robot.kinematic_state(traj, validate=False).positions[..., 0, :]
     return (x - mean_ee.to(x)).pow(2).sum(-1)
 
 

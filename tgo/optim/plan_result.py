@@ -27,7 +27,9 @@ class PlanStatus(enum.IntEnum):
     CONVERGED = 0  # the convergence criterion holds (see PlannerConfig: tolerance, gradient_tolerance)
     STALLED = 1  # no acceptable step: max_backtracks trials in a row rejected, or the damping hit max_damping
     MAX_ITERATIONS = 2  # still improving when the iteration budget ran out
-    BACKED_OFF = 3  # stalled on non-finite values: every recent trial (or the initial gradient) was NaN or inf
+    # stalled on non-finite values: every trial of the final rejection streak (LM trials rejected
+    # in a row, or the last line search) was NaN or inf, or the initial gradient was
+    BACKED_OFF = 3
 
 
 RUNNING = -1  # internal status of a problem still optimizing
@@ -51,21 +53,28 @@ class PlanResult:
     method: str = "tgo"
     history: Tensor | None = None  # (B, T+1, N, D) trajectories per pass, if recorded
     # (B,) a trial step met a NaN or inf cost or gradient and was backed off: ``trajectory`` is
-    # then the best finite one the optimizer reached (never NaN), not necessarily a converged one
+    # then the best finite one the optimizer reached (never NaN). Whatever the status: a plan that
+    # rejected a NaN trial and went on may still converge, stall or reach the iteration cap;
+    # ``status`` is BACKED_OFF only where non-finite values alone stopped it
     backed_off: Tensor | None = None
     evaluations: Tensor | None = None  # (B,) cost evaluations, the initial one included
     weights: Tensor | None = None  # (B, T) the weight of every term of ``costs`` (0 where the method has no such term)
+    # (B, T) the weights as given to ``plan`` (or the config's), before ``cost_scale``'s factors:
+    # ``weights`` is these times the factors (the same for ``cost_scale: raw``)
+    given_weights: Tensor | None = None
 
     @property
     def converged(self) -> Tensor:
         """(B,) bool: ended by the convergence criterion (never a stall or the iteration cap)."""
         return self.status == PlanStatus.CONVERGED
 
-    def term_weights(self, b: int = 0) -> dict[str, float]:
-        """The weight of every term of ``costs`` in problem ``b`` (empty if unknown)."""
-        if self.weights is None:
+    def term_weights(self, b: int = 0, given: bool = False) -> dict[str, float]:
+        """The weight of every term of ``costs`` in problem ``b`` (empty if unknown): the one the
+        planner applied, or (``given``) the one given before ``cost_scale``'s factors."""
+        w = self.given_weights if given else self.weights
+        if w is None:
             return {}
-        return {k: float(w) for k, w in zip(self.term_costs, self.weights[b].tolist())}
+        return {k: float(v) for k, v in zip(self.term_costs, w[b].tolist())}
 
     @property
     def status_names(self) -> list[str]:
@@ -95,7 +104,7 @@ class PlanResult:
             iterations=cat("iterations"), status=cat("status"), collision_free=cat("collision_free"),
             min_clearance=cat("min_clearance"), within_limits=cat("within_limits"), method=parts[0].method,
             history=cat("history", True), backed_off=cat("backed_off"), evaluations=cat("evaluations"),
-            weights=cat("weights"),
+            weights=cat("weights"), given_weights=cat("given_weights"),
         )
 
     def __getitem__(self, b: int) -> "PlanResult":
@@ -104,5 +113,5 @@ class PlanResult:
             pick(self.trajectory), pick(self.initial), pick(self.cost), {k: pick(v) for k, v in self.term_costs.items()},
             pick(self.iterations), pick(self.status), pick(self.collision_free), pick(self.min_clearance),
             pick(self.within_limits), self.method, pick(self.history), pick(self.backed_off), pick(self.evaluations),
-            pick(self.weights),
+            pick(self.weights), pick(self.given_weights),
         )

@@ -37,14 +37,14 @@ from torch import Tensor
 
 from tgo.linalg.banded import BandedCholesky
 from tgo.scene.collision_check import collision_check
-from tgo.optim.cost_term import CostTerm, TrajectoryKinematics, _zero_ends
+from tgo.optim.cost_term import CostTerm, TrajectoryKinematics, zero_ends
 from tgo.optim.costs import DemonstrationCost, ManipulabilityCost, ObstacleCost, SmoothnessCost
 from tgo.linalg.band_storage import add_bands
 from tgo.optim.evaluation import Evaluation, check_term_shapes, check_term_values, compiled_or_none
 from tgo.optim.metric import metric_band, metric_weights
 from tgo.optim.plan_result import RUNNING, PlanResult, PlanStatus
 from tgo.optim.planner_config import TERM_NAMES, CostScale, GradientSource, Method, PlannerConfig, Spread, Step, Weights
-from tgo.optim.problem import Problem, check_guide_batch
+from tgo.optim.problem import Problem, check_guide_batch, check_guide_robot
 from tgo.robot.robot import Robot
 from tgo.scene.scene import Scene
 from tgo.optim.iterations import State, Steps
@@ -82,7 +82,7 @@ class Planner(Steps):
                 raise ValueError(f"cost term '{name}': expected a finite weight >= 0, got {weight!r}")
             names.append(name)
         self.term_names = tuple(names)
-        self._eager = False  # compile: true, but this planner's evaluation does not trace as one graph
+        self._traces = True  # False where compile: true, but this planner's evaluation does not trace as one graph
 
     # ------------------------------------------------------------------ problem set-up
     def _check_inputs(self, init: Tensor, guide) -> None:
@@ -111,6 +111,7 @@ class Planner(Steps):
                 f"guide: expected a distribution over {init.shape[1]} waypoints, got {guide.mean_ee.shape[1]}; "
                 "resample the demonstrations to the trajectory's length"
             )
+        check_guide_robot(guide, r)
 
     def _settings(self, settings, B: int, like: Tensor) -> dict:
         """Every problem setting (:data:`PROBLEM_SETTINGS`): the config's float, or per problem
@@ -161,7 +162,7 @@ class Planner(Steps):
         scales[:, demo] = 2.0 / self.robot.task_dim
         return scales
 
-    def _weights(self, weights, B: int, like: Tensor) -> Tensor:
+    def term_weights(self, weights, B: int, like: Tensor) -> Tensor:
         """(B, T) weights of every term: ``weights`` gives the four built-in ones ((4,), (B, 4),
         :class:`Weights`; the user terms keep their ``weight``) or all T of them ((T,), (B, T))."""
         T = len(self.term_names)
@@ -268,16 +269,23 @@ class Planner(Steps):
             return Evaluation(total, values, None, None)
         if point_terms:  # one Jᵀ for all terms (the same operations whichever weights are zero)
             jg = jg + tk.joint_gradient(sum(lam[:, None, None, None] * p for lam, p in point_terms))
-        return Evaluation(total, values, _zero_ends(jg), curvature)
+        return Evaluation(total, values, zero_ends(jg), curvature)
 
     def _loop_evaluate(self, traj: Tensor, terms, weights: Tensor, order: int) -> Evaluation:
         """:meth:`evaluate` as the optimizer's loop calls it: compiled with ``compile: true``
         (eager where compilation is unavailable, see :func:`tgo.optim.evaluation.compiled_evaluation`)."""
-        if self.config.compile and not self._eager:
-            ev = compiled_or_none(self, traj, terms, weights, order)
+        if self.config.compile and self._traces:
+            ev, self._traces = compiled_or_none(type(self).evaluate, self.compile_key(), self.robot, self, traj, terms,
+                                                weights, order)
             if ev is not None:
                 return ev
         return self.evaluate(traj, terms, weights, order)
+
+    def compile_key(self) -> tuple:
+        """What the compiled evaluation depends on besides the device: the robot (its kinematic
+        layout is read as constants) and the settings that change the traced code."""
+        cfg = self.config
+        return (id(self.robot), cfg.subsamples, cfg.method, cfg.gradient)
 
 
     # ------------------------------------------------------------------ the optimizer
@@ -308,7 +316,8 @@ class Planner(Steps):
         if scene.dim != self.robot.task_dim:
             raise ValueError(f"scene: expected {self.robot.task_dim}-D obstacles for robot '{self.robot.name}', got {scene.dim}-D")
         check_guide_batch(guide, B)
-        lam = self._weights(weights, B, like) * self.cost_scales(init, guide)
+        given = self.term_weights(weights, B, like)
+        lam = given * self.cost_scales(init, guide)
         terms = self.build_terms(scene, guide, like, lam, settings)
         band = self.metric_band(guide, B, N, like, settings)
         problem = Problem(terms, BandedCholesky(band), band, lam)
@@ -381,4 +390,5 @@ class Planner(Steps):
             backed_off=state.backed_off,
             evaluations=state.evaluations,
             weights=lam,
+            given_weights=given,
         )

@@ -24,7 +24,8 @@ from torch import Tensor
 
 from tgo.core.checked_fields import check_fields, choice, count, flag, number
 
-__all__ = ["TERM_NAMES", "Method", "Step", "GradientSource", "Spread", "CostScale", "Weights", "PlannerConfig"]
+__all__ = ["TERM_NAMES", "Method", "Step", "GradientSource", "Spread", "CostScale", "Weights", "PlannerConfig",
+           "check_combinations"]
 
 TERM_NAMES = ("smooth", "obs", "demo", "man")  # the built-in terms, in the order of Weights
 
@@ -74,13 +75,17 @@ class CostScale(_Choice):
 
 @dataclasses.dataclass
 class Weights:
-    """θ = [λ_smooth, λ_obs, λ_demo, λ_man] of eq. 10. The defaults are the planar experiments'
-    (costs are integrals over t in [0, 1], lengths in metres)."""
+    """θ = [λ_smooth, λ_obs, λ_demo, λ_man] of eq. 10, each a finite number >= 0 (checked where
+    they are built). The defaults are the planar experiments' (costs are integrals over t in
+    [0, 1], lengths in metres)."""
 
-    smooth: float = 1.0
-    obs: float = 1000.0
-    demo: float = 0.01
-    man: float = 0.0
+    smooth: float = number(1.0, ge=0)
+    obs: float = number(1000.0, ge=0)
+    demo: float = number(0.01, ge=0)
+    man: float = number(0.0, ge=0)
+
+    def __post_init__(self):
+        check_fields(self, "weights")
 
     def as_tensor(self, like: Tensor) -> Tensor:
         return like.new_tensor([self.smooth, self.obs, self.demo, self.man])
@@ -131,24 +136,33 @@ class PlannerConfig:
     ``step_size``, backtracks by ``backtrack`` until the Armijo test (coefficient ``armijo``)
     passes, and grows η by ``step_growth`` (at most ``max_step_size``) after a success;
     ``trials_per_round`` of its step sizes are evaluated together in one batched call (the
-    same plan as one at a time, only faster for small batches). With ``gradient: functional``
-    the direction is not the gradient of the cost, so a step is accepted on any decrease of the
-    cost (no sufficient-decrease test, which would compare against a slope the cost does not
-    have). Joint limits: every candidate is corrected by CHOMP's covariant joint-limit
+    same plan as one at a time, only faster for small batches). ``gradient: functional`` goes
+    with ``step: covariant`` only (the LM step's model and its tests need the cost's gradient, so
+    a config with ``step: lm`` refuses it): its direction is not the gradient of the cost, so a
+    step is accepted on any decrease of the cost (no sufficient-decrease test, which would
+    compare against a slope the cost does not have). ``min_damping`` <= ``damping`` <=
+    ``max_damping`` and ``step_size`` <= ``max_step_size``.
+    Joint limits: every candidate is corrected by CHOMP's covariant joint-limit
     projection (``limit_iterations`` rounds) and then clamped, so no returned waypoint leaves
     the limits; the acceptance test uses the step actually taken.
 
     Stopping: a problem is **converged** when the gradient is small in the step's metric A,
-    ∇Cᵀ A⁻¹ ∇C ≤ ``gradient_tolerance``·|C| (components that push into an active joint limit
+    ∇Cᵀ A⁻¹ ∇C ≤ ``gradient_tolerance``·S (components that push into an active joint limit
     left out), and the last step decreased the cost, or was predicted to, by at most
-    ``tolerance``·|C|. A is M for the covariant step (a unit covariant step would lower the cost
-    by less than that fraction, to first order) and H + ``min_damping``·M for the LM step (the
+    ``tolerance``·S, with S = max(|C|, ``cost_floor``): relative to the cost, but never to less
+    than ``cost_floor`` (in the units of C, those of the weighted terms), so that a cost whose
+    terms cancel near its minimum (a negative manipulability term, or a term of one's own) still
+    converges. Its default, 1e-6, lies far below the costs of the shipped experiments (|C| stays
+    above 0.01 in all of them), where it changes nothing. A is M for the covariant step (a
+    unit covariant step would lower the cost by less than that fraction, to first order) and H + ``min_damping``·M for the LM step (the
     Newton decrement: twice the decrease its model still promises; it stays meaningful at the
     kinks of a sphere-set distance, where the gradient itself never vanishes). A first-order
     criterion cannot tell a minimum from a saddle. A problem is **stalled** after
     ``max_backtracks`` rejected trials in a row (or μ above ``max_damping``) without
-    convergence, **backed off** if those trials met NaN or inf, and at **max_iterations** after
-    ``iterations`` accepted steps. ``check_resolution``: samples per segment of the dense collision check.
+    convergence, **backed off** if every one of those trials met NaN or inf (a stall where some
+    were finite is stalled; ``PlanResult.backed_off`` flags any plan that met one), and at
+    **max_iterations** after ``iterations`` accepted steps. ``check_resolution``: samples per
+    segment of the dense collision check.
 
     Speed: ``compile: true`` runs the evaluation of the optimizer's loop (FK on the up-sampled
     trajectory, signed distances, every term, Jᵀg and the curvature) as one
@@ -182,6 +196,7 @@ class PlannerConfig:
     armijo: float = number(1e-4, ge=0)
     tolerance: float = number(1e-6, ge=0)
     gradient_tolerance: float = number(1e-4, ge=0)
+    cost_floor: float = number(1e-6, ge=0)
     subsamples: int = count(4, low=1)
     check_resolution: int = count(10, low=1)
     gradient: str = choice("exact", GradientSource)
@@ -192,6 +207,7 @@ class PlannerConfig:
     def __post_init__(self):
         self.weights = _weights(self.weights)
         check_fields(self, "planner config")
+        check_combinations(self, "planner config")
 
     def to_mapping(self, changed_only: bool = False) -> dict:
         """The settings as plain values (modes as their strings, weights as a mapping), which
@@ -226,9 +242,33 @@ class PlannerConfig:
         return cls(**values)
 
 
+def check_combinations(cfg, what: str) -> None:
+    """The settings that constrain one another, on ``cfg``: a :class:`PlannerConfig` or a Hydra
+    schema with some of its fields (each rule applies where all of its fields are present), after
+    its fields' own checks. Raises ``ValueError("what: ...")``."""
+    def has(*names):
+        return all(hasattr(cfg, name) for name in names)
+
+    if (has("step", "gradient") and Step.resolve(cfg.step) is Step.LM
+            and GradientSource.resolve(cfg.gradient) is GradientSource.FUNCTIONAL):
+        raise ValueError(f"{what}: step 'lm' with gradient 'functional': the LM step's model, its acceptance test and "
+                         "its convergence test need the gradient of the cost, and the functional gradient (eqs. 17, 25) "
+                         "is not one; the paper's functional gradient belongs to the covariant step (eq. 30): use step "
+                         "'covariant' with gradient 'functional', or step 'lm' with gradient 'exact'")
+    if has("min_damping", "damping", "max_damping") and not cfg.min_damping <= cfg.damping <= cfg.max_damping:
+        raise ValueError(f"{what}: expected min_damping <= damping <= max_damping, got "
+                         f"{cfg.min_damping:g}, {cfg.damping:g}, {cfg.max_damping:g}")
+    if has("step_size", "max_step_size") and not cfg.step_size <= cfg.max_step_size:
+        raise ValueError(f"{what}: expected step_size <= max_step_size, got {cfg.step_size:g} > {cfg.max_step_size:g}")
+
+
 def _weights(value) -> Weights:
     """``PlannerConfig.weights`` as given (Weights, 4 numbers or a mapping of them) as Weights."""
     if isinstance(value, Weights):
+        try:  # checked again: a Weights' fields may have been set after it was built
+            check_fields(value, "weights")
+        except ValueError as exc:
+            raise ValueError(f"planner config: {exc}") from None
         return value
     items = list(value.values()) if isinstance(value, Mapping) else value if isinstance(value, (list, tuple)) else None
     if items is None or not all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in items):

@@ -1,11 +1,11 @@
 """Rows of a batch of planning problems: the optimizer's per-problem data (:class:`Problem`)
-and the selection of some problems' scenes, guides and weights, where a batch of 1 is shared
-by every problem.
+and the selection of some problems' guides and weights, where a batch of 1 is shared by every
+problem (scenes select their rows themselves, :meth:`tgo.Scene.take`).
 
 Example::
 
     rows = torch.tensor([0, 0, 1, 1])           # two rows per problem of a batch of 2
-    take_scene(scene, rows), take_guide(guide, rows, 2), take_weights(weights, rows, 2)
+    scene.take(rows), take_guide(guide, rows, 2), take_weights(weights, rows, 2)
 """
 
 from __future__ import annotations
@@ -17,9 +17,8 @@ from torch import Tensor
 
 from tgo.linalg.banded import BandedCholesky
 from tgo.optim.planner_config import Weights
-from tgo.scene.scene import Scene
 
-__all__ = ["Problem", "scene_device", "take_scene", "check_guide_batch", "take_guide", "take_weights"]
+__all__ = ["Problem", "check_guide_batch", "check_guide_robot", "take_guide", "take_weights"]
 
 
 @dataclasses.dataclass
@@ -47,24 +46,24 @@ class Problem:
 
 
 
-def scene_device(scene: Scene, like: Tensor) -> torch.device:
-    """The device of the scene's tensors (``like``'s for a scene without primitives)."""
-    for params in scene.primitives.values():
-        return params["valid"].device
-    return like.device
-
-
-def take_scene(scene: Scene, problems: Tensor) -> Scene:
-    """The scenes of the rows ``problems`` (a batch-1 scene is shared)."""
-    if scene.batch_size == 1:
-        return scene
-    return scene.take(problems.to(scene_device(scene, problems)))
-
-
 def check_guide_batch(guide, B: int) -> None:
     """A guide distribution (or None) must hold 1 or ``B`` distributions."""
     if guide is not None and guide.mean_ee.shape[0] not in (1, B):
         raise ValueError(f"guide: expected a batch of 1 or {B} distributions, got {guide.mean_ee.shape[0]}")
+
+
+def check_guide_robot(guide, robot) -> None:
+    """A guide distribution (or None) must be one of ``robot``: the robot it was made for
+    (:class:`tgo.demos.provenance.RobotSignature`, where it carries one) and its shapes (D joints,
+    U body spheres, whose variances set the margins sphere by sphere). Host-side, once per plan."""
+    if guide is None:
+        return
+    if getattr(guide, "robot", None) is not None:
+        guide.robot.check(robot, "guide")
+    D, U = guide.mean_q.shape[-1], guide.var_max_body.shape[-1]
+    if (D, U) != (robot.dof, robot.num_body_spheres):
+        raise ValueError(f"guide: expected a distribution of robot '{robot.name}' ({robot.dof} joints, "
+                         f"{robot.num_body_spheres} body spheres), got one of {D} joints and {U} body spheres")
 
 
 def take_guide(guide, problems: Tensor, B: int):
@@ -74,7 +73,7 @@ def take_guide(guide, problems: Tensor, B: int):
     if guide is None or guide.mean_ee.shape[0] == 1:
         return guide
     values = {f.name: getattr(guide, f.name) for f in dataclasses.fields(guide)}
-    return type(guide)(**{k: None if v is None else v[problems] for k, v in values.items()})
+    return type(guide)(**{k: v[problems] if isinstance(v, Tensor) else v for k, v in values.items()})
 
 
 def take_weights(weights, problems: Tensor, B: int):

@@ -328,10 +328,10 @@ class KinematicTree:
     def to(self, dtype: torch.dtype | None = None, device: torch.device | str | None = None) -> "KinematicTree":
         """Prepare (cache) the constants for ``dtype`` (default float64) and ``device`` (default
         CPU); returns self. :meth:`forward` does this itself for its input's dtype and device."""
-        self._consts(torch.empty(0, dtype=dtype or torch.float64, device=device or "cpu"))
+        self._device_constants(torch.empty(0, dtype=dtype or torch.float64, device=device or "cpu"))
         return self
 
-    def _consts(self, like: Tensor) -> dict:
+    def _device_constants(self, like: Tensor) -> dict:
         key = (like.device, like.dtype)
         if key not in self._cache:
             kw = dict(device=like.device)
@@ -354,7 +354,7 @@ class KinematicTree:
         entry (i, k) of frame f's [R | t] for batch element b (k = 3: the position), for ``q``
         (Bf, D). ``[:, 3]`` are the frame origins (F, Bf, 3)."""
         self._check(q)
-        c = self._consts(q)
+        c = self._device_constants(q)
         if not self.compile:
             return self._forward_impl(q, c)
         if self._compiled is None:

@@ -15,7 +15,7 @@ Example::
     robot = tgo.Robot.builtin("planar3")
     q = torch.zeros(4, 50, robot.dof, dtype=torch.float64)   # (B, N, D)
     x, J = robot.end_effector(q)                             # (B, N, P), (B, N, P, D)
-    xb, Jb = robot.body_spheres(q)                            # (B, N, U, P), (B, N, U, P, D)
+    xb, Jb = robot.sphere_centers(q)                            # (B, N, U, P), (B, N, U, P, D)
 
     panda = tgo.Robot.builtin("panda")     # example-robot-data's panda_collision.urdf, 7 DOF
     panda.num_body_spheres                  # spheres derived from the collision primitives
@@ -24,49 +24,22 @@ Example::
 from __future__ import annotations
 
 import math
-from importlib import resources
 from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
 import torch
-import yaml
 from torch import Tensor
 
-from tgo.robot.body_spheres import BodySpheres
+from tgo.robot.spheres.body_spheres import BodySpheres
+from tgo.robot.builtin import builtin_arguments
+from tgo.robot.kinematic_layout import KinematicLayout
 from tgo.robot.kinematic_state import KinematicState
 from tgo.robot.kinematic_tree import KinematicTree
-from tgo.robot.packages import find_example_robot_data
 from tgo.robot.urdf import build_chain, fix_joints, joint_limits, planning_urdf, set_joint_limits
+from tgo.robot.spheres.fit import fit_request, fit_urdf, split_options
 
-__all__ = ["Robot", "panda_urdf_path", "PANDA_HOME", "BUILTIN_ROBOTS"]
-
-BUILTIN_ROBOTS = ("planar3", "panda")
-
-# The Franka Panda of example-robot-data (BSD-3): only the 7 arm joints are degrees of freedom;
-# the two finger joints (prismatic, the second a mimic of the first) are fixed at
-# ``finger_opening`` metres each. The end effector is ``panda_hand_tcp``, the point between the
-# fingertips (the paper tracks its robot's middle finger).
-PANDA_SPEC = {
-    "name": "panda",
-    "urdf": "panda_description/urdf/panda_collision.urdf",
-    "end_effector": "panda_hand_tcp",
-    "ee_offset": (0.0, 0.0, 0.0),
-    "task_axes": (0, 1, 2),
-    "finger_joints": ("panda_finger_joint1", "panda_finger_joint2"),
-    "finger_opening": 0.01,
-}
-# A comfortable configuration (hand pointing down in front of the robot), radians.
-PANDA_HOME = (0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785398)
-
-
-def panda_urdf_path() -> Path:
-    """Path of example-robot-data's ``panda_collision.urdf`` (collision shapes are primitives)."""
-    path = find_example_robot_data() / "robots" / PANDA_SPEC["urdf"]
-    if not path.is_file():
-        raise ValueError(f"robot 'panda': {path} is missing from the example-robot-data installation")
-    return path
-
+__all__ = ["Robot"]
 
 class Robot:
     """A kinematic chain from a URDF with an end effector and body spheres.
@@ -93,7 +66,7 @@ class Robot:
         self.name = name
         urdf, self.notes = planning_urdf(urdf)
         self._urdf = urdf
-        self.sphere_fit = None  # the tgo.robot.sphere_fit.SphereFit that gave the body spheres, if any
+        self.sphere_fit = None  # the tgo.robot.spheres.fit.SphereFit that gave the body spheres, if any
         try:
             chain = build_chain(urdf)
         except ValueError as exc:
@@ -189,8 +162,8 @@ class Robot:
         of entries for :meth:`BodySpheres.from_spec`, a YAML file (see :meth:`BodySpheres.load`),
         ``"auto"``: spheres derived from the URDF's collision shapes (:meth:`BodySpheres.from_urdf`,
         with ``sphere_options``; links with a mesh or box get fitted spheres,
-        :func:`tgo.robot.sphere_fit.fit_urdf`, whose figures stay in ``sphere_fit``), or a fit's settings
-        ``{budget: N, ...}`` (:class:`tgo.robot.sphere_fit.SphereFitConfig`; also as a YAML file
+        :func:`tgo.robot.spheres.fit.fit_urdf`, whose figures stay in ``sphere_fit``), or a fit's settings
+        ``{budget: N, ...}`` (:class:`tgo.robot.spheres.fit.SphereFitConfig`; also as a YAML file
         ``body_spheres: {budget: N}``). Meshes are looked up relative to the URDF and
         ``package://`` paths through ``package_dirs`` (see :func:`tgo.robot.packages.package_roots`). Without body
         points the end effector alone is checked for collision. ``fixed_joints`` ``{joint:
@@ -207,12 +180,8 @@ class Robot:
             urdf = set_joint_limits(urdf, limits)
         sphere_fit = None
         if isinstance(body_spheres, (str, Path)) and body_spheres != "auto":
-            from tgo.robot.sphere_fit import fit_request
-
             body_spheres = fit_request(body_spheres) or body_spheres
         if isinstance(body_spheres, Mapping) or (isinstance(body_spheres, str) and body_spheres == "auto"):
-            from tgo.robot.sphere_fit import fit_urdf, split_options
-
             options = {**dict(sphere_options or {}), **(dict(body_spheres) if isinstance(body_spheres, Mapping) else {})}
             cfg, cover = split_options(options)
             sphere_fit = fit_urdf(urdf, base_dir=path.parent, package_dirs=package_dirs, config=cfg, **cover)
@@ -234,82 +203,28 @@ class Robot:
         """A robot shipped with tgo or found offline: ``"planar3"`` (tgo/robots) or ``"panda"``
         (the Franka Panda of the ``example-robot-data`` package; ``options``: ``body_spheres``,
         ``finger_opening``, ``end_effector``, ``ee_offset``, ``sphere_options``, see
-        :meth:`_panda`). Robots of one's own come from :meth:`from_urdf`."""
-        if name not in BUILTIN_ROBOTS:
-            raise ValueError(f"robot: unknown built-in robot '{name}', expected one of {list(BUILTIN_ROBOTS)}")
-        if name == "panda":
-            return cls._panda(**options)
-        if options:
-            raise ValueError(f"robot '{name}': unexpected options {sorted(options)}")
-        root = resources.files("tgo") / "robots"
-        spec = yaml.safe_load((root / f"{name}.yaml").read_text())
-        body = BodySpheres.from_spec(spec["body_spheres"])
-        return cls(
-            (root / spec["urdf"]).read_text(),
-            spec["end_effector"],
-            body,
-            spec.get("task_axes", (0, 1, 2)),
-            spec.get("ee_offset", (0.0, 0.0, 0.0)),
-            spec.get("name", name),
-        )
-
-    @classmethod
-    def _panda(
-        cls,
-        body_spheres: str | Path | BodySpheres | None = None,
-        finger_opening: float | None = None,
-        end_effector: str | None = None,
-        ee_offset: Sequence[float] | None = None,
-        sphere_options: Mapping | None = None,
-    ) -> "Robot":
-        """The Franka Panda from example-robot-data's ``panda_collision.urdf`` (offline).
-
-        The 7 arm joints are the degrees of freedom; the finger joints are fixed at
-        ``finger_opening`` (m per finger, default 0.01). Body spheres come from the collision
-        primitives (:meth:`BodySpheres.from_urdf`, ``sphere_options``); the base ``panda_link0``
-        cannot move and is left out. ``body_spheres`` overrides them: a YAML file or
-        :class:`BodySpheres`; a YAML mapping ``{link: [spheres]}`` replaces the spheres of the
-        links it names and keeps the others, a YAML list replaces all of them."""
-        spec = PANDA_SPEC
-        path = panda_urdf_path()
-        opening = spec["finger_opening"] if finger_opening is None else float(finger_opening)
-        if not 0.0 <= opening <= 0.04:
-            raise ValueError(f"robot 'panda': expected finger_opening in [0, 0.04] m, got {opening}")
-        urdf = fix_joints(path.read_text(), {j: opening for j in spec["finger_joints"]})
-        body = BodySpheres.from_urdf(urdf, base_dir=path.parent, **dict(sphere_options or {}))
-        if isinstance(body_spheres, BodySpheres):
-            body = body_spheres
-        elif body_spheres is not None:
-            raw = yaml.safe_load(Path(body_spheres).read_text()) if Path(body_spheres).is_file() else None
-            override = BodySpheres.load(body_spheres)
-            per_link = isinstance(raw, dict) and "body_spheres" not in raw
-            body = body.replace_links(override) if per_link else override
-        return cls(
-            urdf,
-            end_effector or spec["end_effector"],
-            body,
-            spec["task_axes"],
-            spec["ee_offset"] if ee_offset is None else ee_offset,
-            spec["name"],
-        )
+        :func:`tgo.robot.builtin.panda_arguments`). Robots of one's own come from :meth:`from_urdf`."""
+        return cls(*builtin_arguments(name, **options))
 
     def __repr__(self) -> str:
         return f"Robot('{self.name}', dof={self.dof}, task_dim={self.task_dim}, body_spheres={self.num_body_spheres})"
 
     # ------------------------------------------------------------------ constants per device/dtype
-    def _consts(self, like: Tensor) -> dict:
+    def layout(self, like: Tensor) -> KinematicLayout:
+        """The robot's :class:`KinematicLayout` on ``like``'s device and dtype (built once, then kept)."""
         key = (like.device, like.dtype)
         if key not in self._cache:
             kw = dict(device=like.device)
-            self._cache[key] = dict(
+            self._cache[key] = KinematicLayout(
                 point_frame_idx=self._point_frame_idx.to(**kw),
                 point_offsets=self._point_offsets.to(like),
                 point_mask=self._point_mask.to(like),
-                dof_frame_idx=self._motion_frame_idx.to(**kw),
+                motion_frame_idx=self._motion_frame_idx.to(**kw),
                 is_revolute=self._is_revolute.to(**kw),
                 joint_ancestor=self._joint_ancestor.to(**kw),
                 axes=self._axes.to(like),
-                task_axes=torch.tensor(self.task_axes, dtype=torch.long, device=like.device),
+                task_index=torch.tensor(self.task_axes, dtype=torch.long, device=like.device),
+                task_axes=tuple(self.task_axes),
                 lower=self.lower.to(like),
                 upper=self.upper.to(like),
                 radii=self.body_radii.to(like),
@@ -318,6 +233,11 @@ class Robot:
                 motion_map=None if self._motion_map is None else self._motion_map.to(like),
             )
         return self._cache[key]
+
+    @property
+    def ee_offset(self) -> tuple[float, ...]:
+        """The end-effector point in its link's frame (m), as the robot was built with it."""
+        return tuple(self._point_offsets[0].tolist())
 
     @property
     def tree(self) -> KinematicTree:
@@ -342,8 +262,8 @@ class Robot:
 
     def limits(self, like: Tensor) -> tuple[Tensor, Tensor]:
         """Joint limits (D,), (D,) on ``like``'s device and dtype."""
-        c = self._consts(like)
-        return c["lower"], c["upper"]
+        c = self.layout(like)
+        return c.lower, c.upper
 
     def reach(self) -> float:
         """An upper bound (m) of the distance from the root link's origin (the base) to any point
@@ -380,7 +300,7 @@ class Robot:
 
     def radii(self, like: Tensor) -> Tensor:
         """Body-sphere radii (U,) on ``like``'s device and dtype."""
-        return self._consts(like)["radii"]
+        return self.layout(like).radii
 
     def check_configuration(self, q: Tensor, what: str = "q") -> None:
         if not isinstance(q, Tensor) or q.ndim < 1 or q.shape[-1] != self.dof:
@@ -395,37 +315,37 @@ class Robot:
         return ((q >= lo - tol) & (q <= hi + tol)).all(-1)
 
     # ------------------------------------------------------------------ kinematics
-    def kinematics(self, q: Tensor, validate: bool = True) -> KinematicState:
+    def kinematic_state(self, q: Tensor, validate: bool = True) -> KinematicState:
         """One FK pass for ``q`` (..., D): all points (end effector first, then body spheres).
         ``validate=False`` skips the shape/finiteness check (the optimizer's inner loop)."""
         if validate:
             self.check_configuration(q)
-        c = self._consts(q)
+        c = self.layout(q)
         batch_shape = q.shape[:-1]
         qf = q.reshape(-1, self.dof)
         W = self._tree.forward_columns(qf)  # (F, 4, Bf, 3) pose columns of every frame
-        Bf, K, D = qf.shape[0], c["point_frame_idx"].shape[0], self._tree.num_motions
-        out = (c["readout"] @ W.reshape(-1, Bf * 3)).reshape(-1, Bf, 3)  # one GEMM, (K + 2D, Bf, 3)
+        Bf, K, D = qf.shape[0], c.point_frame_idx.shape[0], self._tree.num_motions
+        out = (c.readout @ W.reshape(-1, Bf * 3)).reshape(-1, Bf, 3)  # one GEMM, (K + 2D, Bf, 3)
         pw, z, o = out[:K], out[K : K + D], out[K + D :]  # points, joint axes, joint origins
-        pos = (pw if self.task_axes == (0, 1, 2) else pw[..., c["task_axes"]]).transpose(0, 1)  # (Bf, K, P)
+        pos = (pw if self.task_axes == (0, 1, 2) else pw[..., c.task_index]).transpose(0, 1)  # (Bf, K, P)
         return KinematicState(
             positions=pos.reshape(*batch_shape, *pos.shape[1:]),
             joint_axes=z,
             joint_origins=o,
             points_world=pw,
-            robot=self,
+            layout=c,
             batch_shape=batch_shape,
         )
 
     def end_effector(self, q: Tensor) -> tuple[Tensor, Tensor]:
         """End-effector positions (..., P) and Jacobians (..., P, D)."""
-        st = self.kinematics(q)
+        st = self.kinematic_state(q)
         J = st.jacobians()
         return st.positions[..., 0, :], J[..., 0, :, :]
 
-    def body_spheres(self, q: Tensor) -> tuple[Tensor, Tensor]:
+    def sphere_centers(self, q: Tensor) -> tuple[Tensor, Tensor]:
         """Body-sphere positions (..., U, P) and Jacobians (..., U, P, D)."""
-        st = self.kinematics(q)
+        st = self.kinematic_state(q)
         J = st.jacobians()
         return st.positions[..., 1:, :], J[..., 1:, :, :]
 
@@ -439,9 +359,9 @@ class Robot:
         """Origins of the frames from the root to the end-effector link, then the end-effector
         point: (..., L, P), for drawing the arm as a polyline."""
         self.check_configuration(q)
-        c = self._consts(q)
+        c = self.layout(q)
         _, t = self._tree.forward_rt(q.reshape(-1, self.dof))
-        pts = t[c["skeleton_idx"]]  # (L, Bf, 3)
-        ee = self.kinematics(q, validate=False).points_world[:1]  # (1, Bf, 3)
-        pts = torch.cat([pts, ee], 0)[..., c["task_axes"]].transpose(0, 1)
+        pts = t[c.skeleton_idx]  # (L, Bf, 3)
+        ee = self.kinematic_state(q, validate=False).points_world[:1]  # (1, Bf, 3)
+        pts = torch.cat([pts, ee], 0)[..., c.task_index].transpose(0, 1)
         return pts.reshape(*q.shape[:-1], *pts.shape[1:])

@@ -12,8 +12,8 @@ tgo reads a URDF (text or bytes, any XML encoding declaration) in three ways, al
 
 Example::
 
-    from tgo import urdf
-    from tgo.robot.robot import panda_urdf_path
+    from tgo.robot import urdf
+    from tgo.robot.builtin import panda_urdf_path
     text = urdf.fix_joints(panda_urdf_path().read_text(), {"panda_finger_joint1": 0.01})
     text, notes = urdf.planning_urdf(text)
     joints, link_origins = urdf.parse_urdf_joints(text)   # {child link: JointSpec}, {link: (4, 4)}
@@ -31,13 +31,13 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from tgo.core.rotations import matrix_rpy, rpy_matrix
+
 import pytorch_kinematics as pk
 from pytorch_kinematics.urdf_parser_py.xml_reflection import core as _urdf_core
 
 __all__ = [
     "parse_urdf",
-    "rpy_matrix",
-    "matrix_rpy",
     "JointSpec",
     "parse_urdf_joints",
     "CollisionShape",
@@ -72,31 +72,6 @@ def parse_urdf(urdf: str | bytes, what: str = "robot"):
     except ET.ParseError as exc:
         raise ValueError(f"{what}: could not parse URDF: {exc}") from exc
 
-
-def rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
-    """URDF roll-pitch-yaw (rad) -> rotation matrix (3, 3), R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    r, p, y = (float(v) for v in rpy)
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ],
-        dtype=np.float64,
-    )
-
-
-def matrix_rpy(R: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`rpy_matrix` (pitch in [-π/2, π/2])."""
-    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
-    if abs(math.cos(pitch)) > 1e-9:
-        roll = math.atan2(R[2, 1], R[2, 2])
-        yaw = math.atan2(R[1, 0], R[0, 0])
-    else:  # gimbal lock: put everything into yaw
-        roll = 0.0
-        yaw = math.atan2(-R[0, 1], R[1, 1])
-    return np.array([roll, pitch, yaw])
 
 def _vector(elem, attr: str, default: Sequence[float], what: str | None = None) -> np.ndarray:
     """The numbers of attribute ``attr`` of ``elem`` (``default`` without it). With ``what``, three

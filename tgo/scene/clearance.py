@@ -38,5 +38,5 @@ def body_clearance(robot: Robot, scene: Scene, x: Tensor) -> tuple[Tensor, Tenso
 def configuration_clearance(robot: Robot, scene: Scene, q: Tensor) -> Tensor:
     """Clearance (B, ..., U) of every body sphere at configurations ``q`` (B, ..., D), with B the
     scene's batch (or either being 1)."""
-    x = robot.kinematics(q, validate=False).positions[..., 1:, :]
+    x = robot.kinematic_state(q, validate=False).positions[..., 1:, :]
     return body_clearance(robot, scene, x)[0]

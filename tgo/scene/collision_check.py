@@ -2,7 +2,7 @@
 
 Example::
 
-    free, clearance = tgo.scene.collision_check(robot, scene, result.trajectory, resolution=10)   # (B,), (B,) m
+    free, clearance = tgo.collision_check(robot, scene, result.trajectory, resolution=10)   # (B,), (B,) m
 """
 
 from __future__ import annotations
@@ -11,7 +11,6 @@ import torch
 from torch import Tensor
 
 from tgo.scene.clearance import configuration_clearance
-from tgo.optim.problem import take_scene
 from tgo.robot.robot import Robot
 from tgo.scene.scene import Scene
 from tgo.core.trajectory import upsample
@@ -32,7 +31,7 @@ def collision_check(robot: Robot, scene: Scene, traj: Tensor, resolution: int = 
     with torch.no_grad():
         for i in range(0, B, step):  # a loop over chunks of problems, not over waypoints
             fine = upsample(traj[i : i + step], resolution)
-            part = take_scene(scene, torch.arange(i, min(i + step, B), device=traj.device))
+            part = scene.take(torch.arange(i, min(i + step, B), device=traj.device))
             out.append(configuration_clearance(robot, part, fine).flatten(1).amin(1))
     clearance = torch.cat(out)
     return clearance > 0, clearance

@@ -73,7 +73,7 @@ def immobile_spheres(robot: Robot, samples: int = 64, tol: float = 1e-9, seed: i
     g = torch.Generator().manual_seed(seed)
     lo, hi = robot.limits(torch.zeros((), dtype=torch.float64))
     q = lo + (hi - lo) * torch.rand(int(samples), robot.dof, generator=g, dtype=torch.float64)
-    x, _ = robot.body_spheres(q)  # (S, U, P)
+    x, _ = robot.sphere_centers(q)  # (S, U, P)
     spread = torch.linalg.vector_norm(x - x[:1], dim=-1).amax(0)  # (U,)
     return (spread <= tol).numpy()
 
@@ -86,8 +86,7 @@ def without_immobile_spheres(robot: Robot, **options) -> Robot:
         return robot
     if mask.all():
         raise ValueError(f"robot '{robot.name}': every body sphere is immobile")
-    ee_offset = robot._point_offsets[0].tolist()  # row 0 of the point offsets is the end effector's
-    return Robot(robot.urdf, robot.end_effector_link, robot.body.subset(~mask), robot.task_axes, ee_offset, robot.name)
+    return Robot(robot.urdf, robot.end_effector_link, robot.body.subset(~mask), robot.task_axes, robot.ee_offset, robot.name)
 
 
 def _problem(set_name: str, index: int, entry: Any) -> BenchmarkProblem:

@@ -254,10 +254,11 @@ class Scene:
         return Scene(prims, self.dim)
 
     def take(self, idx: Tensor) -> "Scene":
-        """The scenes of problems ``idx`` (a long tensor); a broadcast (B = 1) scene stays as is."""
+        """The scenes of problems ``idx`` (a long tensor on any device); a broadcast (B = 1) scene stays as is."""
         prims = {}
         for kind, p in self.primitives.items():
-            prims[kind] = {n: (t[idx] if p["valid"].shape[0] > 1 else t) for n, t in p.items()}
+            rows = idx.to(p["valid"].device)
+            prims[kind] = {n: (t[rows] if p["valid"].shape[0] > 1 else t) for n, t in p.items()}
         return Scene(prims, self.dim)
 
     def to(self, device=None, dtype=None) -> "Scene":

@@ -24,7 +24,7 @@ from torch import Tensor
 
 from tgo.demos.demonstrations import read_npz
 from tgo.demos.distribution import TrajectoryDistribution
-from tgo.optim.planner_config import PlannerConfig, Weights
+from tgo.optim.planner_config import PlannerConfig
 from tgo.scene.scene import Scene
 
 __all__ = ["AvoidanceSet", "planner_config_to_dict", "DATASET_VERSION", "SPLITS"]

@@ -46,7 +46,7 @@ from tgo.optim.planner_config import PlannerConfig
 from tgo.optim.problem import take_guide
 from tgo.scene.scene import Scene
 
-__all__ = ["SPACES", "DEFAULT_COLLISION_WEIGHT", "trajectory_distance", "Evaluation", "Objective", "problems_that_fit"]
+__all__ = ["SPACES", "DEFAULT_COLLISION_WEIGHT", "trajectory_distance", "CandidateScores", "Objective", "problems_that_fit"]
 
 SPACES = ("ee", "joint")
 DEFAULT_COLLISION_WEIGHT = 1.0  # L per metre of a plan's deepest penetration
@@ -66,8 +66,8 @@ def trajectory_distance(robot, traj: Tensor, demo: Tensor, space: str = "ee") ->
     if traj.shape[-2] != demo.shape[-2]:
         raise ValueError(f"distance: expected the same number of waypoints, got {traj.shape[-2]} and {demo.shape[-2]}")
     if space == "ee":
-        a = robot.kinematics(traj, validate=False).positions[..., 0, :]
-        b = robot.kinematics(demo, validate=False).positions[..., 0, :]
+        a = robot.kinematic_state(traj, validate=False).positions[..., 0, :]
+        b = robot.kinematic_state(demo, validate=False).positions[..., 0, :]
     else:
         a, b = traj, demo
     d = (a - b).norm(dim=-1)  # (B, N)
@@ -76,7 +76,7 @@ def trajectory_distance(robot, traj: Tensor, demo: Tensor, space: str = "ee") ->
 
 
 @dataclasses.dataclass
-class Evaluation:
+class CandidateScores:
     """L for C candidates: L (C,) with penalties applied, raw (C,) as computed (may be non-finite),
     per_demo (C, M) (each plan's distance plus its penetration term), distance (C, M) (eq. 31's
     integral alone), penetration (C, M) (the deepest penetration of each plan, m, 0 where it is
@@ -290,7 +290,7 @@ class Objective:
             start += r.numel()
         return traj.reshape(C, M, N, D), free.reshape(C, M), clearance.reshape(C, M)
 
-    def evaluate(self, thetas, batched: bool = True, settings=None) -> Evaluation:
+    def evaluate(self, thetas, batched: bool = True, settings=None) -> CandidateScores:
         """L of each of the C candidates: weights ``thetas`` (C, 4) (or (4,)) and, optionally,
         ``settings``: planner settings per candidate, name -> (C,) values (the margins and the
         metric per problem in the batched call, any other continuous setting by one planner per
@@ -333,7 +333,7 @@ class Objective:
         raw = per.sum(1)
         bad = ~np.isfinite(raw)
         L = np.where(bad, self.penalty, raw)
-        return Evaluation(L=L, raw=raw, per_demo=per, penalized=bad, trajectories=traj, collision_free=free, errors=errors,
+        return CandidateScores(L=L, raw=raw, per_demo=per, penalized=bad, trajectories=traj, collision_free=free, errors=errors,
                           distance=dist, penetration=penetration)
 
 

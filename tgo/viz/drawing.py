@@ -1,6 +1,6 @@
 """How recordings draw tgo's data: colours, the 2-D draw order, and shapes as Rerun takes them.
 
-Inputs are numpy arrays or torch tensors (:func:`_np` makes float64 numpy copies, without
+Inputs are numpy arrays or torch tensors (:func:`as_numpy` makes float64 numpy copies, without
 importing torch). :func:`covariance_ellipsoids` gives the half-sizes and quaternions of the
 ``n_sigma`` ellipsoids of covariances (``rr.Ellipsoids3D``), :func:`covariance_outlines` the
 closed outlines of 2-D ones (``rr.LineStrips2D``); oriented boxes and rotation matrices become
@@ -43,7 +43,7 @@ PLAN_COLORS: dict[str, tuple[int, ...]] = {
     "initial": (200, 0, 200, 255),
     "init": (200, 0, 200, 255),
 }
-_PALETTE: tuple[tuple[int, ...], ...] = (
+PALETTE: tuple[tuple[int, ...], ...] = (
     (230, 150, 0, 255),
     (0, 160, 160, 255),
     (140, 90, 40, 255),
@@ -53,19 +53,19 @@ _PALETTE: tuple[tuple[int, ...], ...] = (
 ArrayLike = Any  # numpy array, torch tensor, or nested sequence
 
 
-def _np(x: ArrayLike) -> np.ndarray:
+def as_numpy(x: ArrayLike) -> np.ndarray:
     """numpy float64 copy of a numpy array / torch tensor / sequence."""
     if hasattr(x, "detach"):  # torch tensor, without importing torch here
         x = x.detach().cpu().numpy()
     return np.asarray(x, dtype=np.float64)
 
 
-def _check_ndim(a: np.ndarray, ndim: int, name: str, layout: str) -> None:
+def check_ndim(a: np.ndarray, ndim: int, name: str, layout: str) -> None:
     if a.ndim != ndim:
         raise ValueError(f"{name}: expected shape {layout}, got {a.shape}")
 
 
-def _rotmat_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+def rotmat_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
     """(K, 3, 3) proper rotation matrices -> (K, 4) unit quaternions (x, y, z, w)."""
     K = R.shape[0]
     q = np.empty((K, 4))
@@ -87,7 +87,7 @@ def _rotmat_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
-def _z_to(a: np.ndarray) -> np.ndarray:
+def rotation_z_to(a: np.ndarray) -> np.ndarray:
     """A rotation matrix whose third column is the unit vector ``a``."""
     a = a / np.linalg.norm(a)
     helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -105,7 +105,7 @@ def covariance_ellipsoids(
     rotation's columns are the eigenvectors (made right-handed). For P = 2 the ellipse is
     embedded in the z = 0 plane with z half-size ``flat_half_size``.
     """
-    C = _np(cov)
+    C = as_numpy(cov)
     if C.ndim != 3 or C.shape[1] != C.shape[2] or C.shape[1] not in (2, 3):
         raise ValueError(f"cov: expected shape (N, P, P) with P in (2, 3), got {C.shape}")
     K, P, _ = C.shape
@@ -119,13 +119,13 @@ def covariance_ellipsoids(
         half = np.concatenate([half, np.full((K, 1), float(flat_half_size))], axis=1)
     flip = np.linalg.det(R) < 0.0
     R[flip, :, 0] *= -1.0  # flipping an eigenvector keeps the ellipsoid, fixes det = +1
-    return half, _rotmat_to_quat_xyzw(R)
+    return half, rotmat_to_quat_xyzw(R)
 
 
 def covariance_outlines(mean: ArrayLike, cov: ArrayLike, n_sigma: float = 1.0, segments: int = 32) -> np.ndarray:
     """Closed outlines (K, segments + 1, 2) of the ``n_sigma`` ellipses of (K, 2, 2) covariances
     centred at ``mean`` (K, 2): the points mu + V diag(n_sigma sqrt(eigenvalues)) (cos t, sin t)."""
-    mu, C = _np(mean), _np(cov)
+    mu, C = as_numpy(mean), as_numpy(cov)
     if C.ndim != 3 or C.shape[1:] != (2, 2) or mu.shape != (C.shape[0], 2):
         raise ValueError(f"cov: expected (K, 2, 2) with mean (K, 2), got {C.shape} and {mu.shape}")
     evals, evecs = np.linalg.eigh(0.5 * (C + np.swapaxes(C, 1, 2)))
@@ -135,11 +135,11 @@ def covariance_outlines(mean: ArrayLike, cov: ArrayLike, n_sigma: float = 1.0, s
     return mu[:, None, :] + np.einsum("kij,kj,sj->ksi", evecs, half, circle)
 
 
-def _box_outlines(centers: np.ndarray, half_sizes: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+def box_outlines(centers: np.ndarray, half_sizes: np.ndarray, rotations: np.ndarray) -> np.ndarray:
     """Closed outlines (K, 5, 2) of oriented 2-D boxes: centers (K, 2), half sizes (K, 2), rotations (K, 2, 2)."""
     signs = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0], [1.0, 1.0]])
     return centers[:, None, :] + np.einsum("kij,ckj->kci", rotations, signs[:, None, :] * half_sizes[None])
 
 
 # draw order of the 2-D layers (higher on top): obstacles, covariance, demonstrations, paths, arm
-_ORDER_2D = {"obstacle": 5.0, "covariance": 10.0, "demo": 15.0, "path": 20.0, "arm": 25.0, "joints": 30.0}
+ORDER_2D = {"obstacle": 5.0, "covariance": 10.0, "demo": 15.0, "path": 20.0, "arm": 25.0, "joints": 30.0}

@@ -26,7 +26,7 @@ __all__ = [
 COLORS = {"tgo": "tab:red", "chomp": "tab:blue", "initial": "m", "demos": "0.65", "mean": "k", "expert": "tab:green"}
 
 
-def _np(x) -> np.ndarray:
+def as_numpy(x) -> np.ndarray:
     return x.detach().cpu().numpy() if hasattr(x, "detach") else np.asarray(x)
 
 
@@ -80,20 +80,20 @@ def plot_planar_panels(path: str | Path, panels: Sequence[Mapping], columns: int
 
 
 def _draw_planar_scene(ax, demos_ee, mean, cov, centers, radii, paths, arms=None, title="", every=3) -> None:
-    demos_ee, mean, cov = _np(demos_ee), _np(mean), _np(cov)
+    demos_ee, mean, cov = as_numpy(demos_ee), as_numpy(mean), as_numpy(cov)
     for d in demos_ee:
         ax.plot(d[:, 0], d[:, 1], color=COLORS["demos"], lw=0.8, zorder=1)
     for t in range(0, len(mean), every):
         ax.add_patch(_covariance_ellipse(mean[t], cov[t], fc="0.5", ec="none", alpha=0.18, zorder=0))
-    for c, r in zip(_np(centers), _np(radii)):
+    for c, r in zip(as_numpy(centers), as_numpy(radii)):
         ax.add_patch(Circle(c, r, color="k", zorder=3))
     for name, sk in (arms or {}).items():
-        sk = _np(sk)
+        sk = as_numpy(sk)
         for t in np.linspace(0, len(sk) - 1, 7).round().astype(int):
             ax.plot(sk[t, :, 0], sk[t, :, 1], "-o", color=COLORS.get(name, "k"), lw=1.0, ms=2.5, alpha=0.35, zorder=2)
     ax.plot(mean[:, 0], mean[:, 1], "--", color=COLORS["mean"], lw=1.2, label="demo mean (initial)", zorder=4)
     for name, p in paths.items():
-        p = _np(p)
+        p = as_numpy(p)
         ax.plot(p[:, 0], p[:, 1], "-", color=COLORS.get(name, None), lw=2.0, label=name, zorder=5)
     ax.plot(*mean[0], "ks", ms=6, zorder=6)
     ax.plot(*mean[-1], "k*", ms=10, zorder=6)
@@ -109,13 +109,13 @@ def plot_deviation_profiles(path: str | Path, profiles: Mapping[str, np.ndarray]
     """Per-waypoint EE deviation of each planner, with the demos' σ_e^max(t) on a twin axis."""
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     for name, prof in profiles.items():
-        prof = _np(prof)
+        prof = as_numpy(prof)
         phase = np.linspace(0, 1, prof.shape[-1])
         ax.plot(phase, prof, color=COLORS.get(name, None), lw=1.8, label=name)
     ax.set_xlabel("phase")
     ax.set_ylabel("‖x_e − E[x_e]‖² [m²]")
     ax2 = ax.twinx()
-    sigma = _np(sigma)
+    sigma = as_numpy(sigma)
     ax2.fill_between(np.linspace(0, 1, len(sigma)), 0, sigma, color="0.5", alpha=0.2, label="demo σ")
     ax2.set_ylabel("demo σ_e^max [m]")
     ax.legend(loc="upper right", fontsize=8)
@@ -128,7 +128,7 @@ def plot_fig3(path: str | Path, smoothness: Mapping[str, np.ndarray], deviation:
     names = list(smoothness)
     fig, axes = plt.subplots(1, 2, figsize=(7.5, 3.6))
     for ax, data, label in ((axes[0], smoothness, "(a) smoothness Σ‖q̈‖²"), (axes[1], deviation, "(b) deviation Σ‖x_e − E[x_e]‖² [m²]")):
-        box = ax.boxplot([_np(data[n]) for n in names], patch_artist=True, widths=0.5)
+        box = ax.boxplot([as_numpy(data[n]) for n in names], patch_artist=True, widths=0.5)
         ax.set_xticks(range(1, len(names) + 1), names)
         for patch, n in zip(box["boxes"], names):
             patch.set_facecolor(COLORS.get(n, "0.7"))
@@ -185,7 +185,7 @@ def plot_convergence(path: str | Path, histories: Mapping[str, np.ndarray], ylab
     """Curves (one per name) against iteration or generation, with optional horizontal references."""
     fig, ax = plt.subplots(figsize=(6.0, 3.6))
     for name, h in histories.items():
-        ax.plot(_np(h), label=name, lw=1.6)
+        ax.plot(as_numpy(h), label=name, lw=1.6)
     for name, v in (reference or {}).items():
         ax.axhline(v, ls="--", color="k", lw=1.0, label=name)
     if log:

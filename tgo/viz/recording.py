@@ -66,6 +66,7 @@ column-wise, i.e. the costs). Notes on rerun-sdk 0.41: the scalar archetype is
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -77,11 +78,11 @@ from tgo.viz.drawing import (
     COLORS,
     PLAN_COLORS,
     ArrayLike,
-    _box_outlines,
-    _check_ndim,
-    _np,
-    _rotmat_to_quat_xyzw,
-    _z_to,
+    box_outlines,
+    check_ndim,
+    as_numpy,
+    rotmat_to_quat_xyzw,
+    rotation_z_to,
     covariance_ellipsoids,
     covariance_outlines,
 )
@@ -127,7 +128,7 @@ class Recording(TaskSpaceStream):
         is kept for callers of the 3-D lifting in :func:`covariance_ellipsoids`.
         """
         mu = self._task(mean, "mean", 2, "(N, P)")
-        C = _np(cov)
+        C = as_numpy(cov)
         P = mu.shape[-1]
         if C.shape != (mu.shape[0], P, P):
             raise ValueError(f"cov: expected shape (N, P, P) matching mean, got {C.shape}")
@@ -158,7 +159,7 @@ class Recording(TaskSpaceStream):
         """Static spheres: centers (K, P), radii (K,) or a scalar (points with radii, see ``_spheres``)."""
         c = self._task(centers, "centers")
         c = c.reshape(-1, c.shape[-1])
-        r = np.broadcast_to(_np(radii).reshape(-1), (c.shape[0],)) if c.shape[0] else np.zeros(0)
+        r = np.broadcast_to(as_numpy(radii).reshape(-1), (c.shape[0],)) if c.shape[0] else np.zeros(0)
         self._extend(c, r)
         self._rec().log(entity, self._spheres(c, r, color if color is not None else COLORS["obstacle"]), static=True)
 
@@ -167,7 +168,7 @@ class Recording(TaskSpaceStream):
         """Static point cloud (K, P) as ``Points3D`` / ``Points2D`` (radii: scalar or (K,); default 2x line radius)."""
         p = self._task(points, "points")
         p = p.reshape(-1, p.shape[-1])
-        r = 2.0 * self.line_radius if radii is None else _np(radii).reshape(-1)
+        r = 2.0 * self.line_radius if radii is None else as_numpy(radii).reshape(-1)
         self._extend(p)
         self._rec().log(entity, self._points(p, color if color is not None else COLORS["points"], r, "path"),
                         static=True)
@@ -179,29 +180,29 @@ class Recording(TaskSpaceStream):
         col = color if color is not None else COLORS["scene"]
         out = []
         for kind, params in scene.primitives.items():
-            valid = _np(params["valid"][0]).astype(bool)
+            valid = as_numpy(params["valid"][0]).astype(bool)
             if not valid.any():
                 continue
-            c = self._task(_np(params["centers"][0])[valid], "centers")
+            c = self._task(as_numpy(params["centers"][0])[valid], "centers")
             ent = f"{entity}/{kind}"
             if kind == "sphere":
-                self.log_spheres(c, _np(params["radii"][0])[valid], entity=ent, color=col)
+                self.log_spheres(c, as_numpy(params["radii"][0])[valid], entity=ent, color=col)
             elif kind == "box":
-                h = _np(params["half_sizes"][0])[valid]
-                R = _np(params["rotations"][0])[valid]
+                h = as_numpy(params["half_sizes"][0])[valid]
+                R = as_numpy(params["rotations"][0])[valid]
                 self._extend(c, np.linalg.norm(h, axis=1))
                 if self.dims == 2:
-                    arch = self._strips(list(_box_outlines(c, h, R)), col, self.line_radius, "obstacle")
+                    arch = self._strips(list(box_outlines(c, h, R)), col, self.line_radius, "obstacle")
                 else:
-                    arch = rr.Boxes3D(centers=c, half_sizes=h, quaternions=_rotmat_to_quat_xyzw(R), colors=[col],
+                    arch = rr.Boxes3D(centers=c, half_sizes=h, quaternions=rotmat_to_quat_xyzw(R), colors=[col],
                                       fill_mode=rr.components.FillMode.Solid)
                 self._rec().log(ent, arch, static=True)
             elif kind == "cylinder":
-                u = _np(params["axes"][0])[valid]
-                hl = _np(params["half_lengths"][0])[valid]
-                r = _np(params["radii"][0])[valid]
+                u = as_numpy(params["axes"][0])[valid]
+                hl = as_numpy(params["half_lengths"][0])[valid]
+                r = as_numpy(params["radii"][0])[valid]
                 self._extend(c, np.hypot(r, hl))
-                quat = _rotmat_to_quat_xyzw(np.stack([_z_to(a) for a in u]))
+                quat = rotmat_to_quat_xyzw(np.stack([rotation_z_to(a) for a in u]))
                 self._rec().log(ent, rr.Cylinders3D(centers=c, radii=r, lengths=2 * hl, quaternions=quat,
                                                     colors=[col]), static=True)
             out.append(ent)
@@ -217,7 +218,7 @@ class Recording(TaskSpaceStream):
         h = self._task(ee_history, "ee_history")
         if h.ndim == 2:
             h = h[None]
-        _check_ndim(h, 3, "ee_history", "(T, N, P)")
+        check_ndim(h, 3, "ee_history", "(T, N, P)")
         entity = f"{entity_root}/{name}/ee"
         col = color if color is not None else self.plan_color(name)
         self._extend(h)
@@ -233,24 +234,31 @@ class Recording(TaskSpaceStream):
         return entity
 
     def log_costs(self, name: str, costs: Mapping[str, ArrayLike], entity_root: str = "costs", start: int = 0,
-                  weights: Mapping[str, float] | None = None, plot: str | None = None) -> list[str]:
+                  weights: Mapping[str, float] | None = None, plot: str | None = None,
+                  given_weights: Mapping[str, float] | None = None) -> list[str]:
         """Cost curves ``{term: (T,)}`` as ``rr.Scalars`` at ``{entity_root}/{name}/{term}``, timeline ``iteration``.
 
         ``weights`` ``{term: λ}``: a weighted term is logged as λ·C (named ``"{name}: λ × {term}"``),
         so that the terms add up to the total; one with λ = 0 does not shape the plan and is left
-        out. Terms without a weight (the total) are logged as given. The blueprint draws the
-        curves of one call in one plot, ``plot`` (default ``"{name} cost per iteration"``).
+        out. Terms without a weight (the total) are logged as given. ``given_weights`` ``{term: θ}``:
+        the weights the user gave, of which ``weights`` are the ones applied (``cost_scale:
+        normalized`` scales them); the names then carry θ, and ``(normalized)`` where λ ≠ θ:
+        ``"tgo: 1 × smooth (normalized)"`` is the curve λ·C of the term whose given weight is 1.
+        The blueprint draws the curves of one call in one plot, ``plot`` (default
+        ``"{name} cost per iteration"``).
         """
         rec = self._rec()
         out = []
         for term, values in costs.items():
-            v = _np(values).reshape(-1)
+            v = as_numpy(values).reshape(-1)
             label = f"{name}/{term}"
             if weights is not None and term in weights:
                 w = float(weights[term])
                 if w == 0.0:
                     continue
-                v, label = w * v, f"{name}: {w:g} × {term}"
+                theta = float(given_weights[term]) if given_weights and term in given_weights else w
+                label = f"{name}: {theta:g} × {term}" + ("" if math.isclose(theta, w, rel_tol=1e-9) else " (normalized)")
+                v = w * v
             entity = f"{entity_root}/{name}/{term}"
             rec.log(entity, rr.SeriesLines(names=[label]), static=True)
             rec.send_columns(
@@ -298,7 +306,7 @@ class Recording(TaskSpaceStream):
         plan's color; 2-D: discs; ``iteration`` as in :meth:`log_arm`)."""
         c = self._task(centers, "centers", 3, "(N, U, P)")
         N, U, P = c.shape
-        r = _np(radii).reshape(-1)
+        r = as_numpy(radii).reshape(-1)
         if r.shape[0] != U:
             raise ValueError(f"radii: expected ({U},) for {U} body spheres, got {r.shape}")
         entity = f"{entity_root}/{name}/links"
@@ -319,10 +327,10 @@ class Recording(TaskSpaceStream):
         spheres (``body``) or else the link origins."""
         q = result.trajectory[b]  # (N, D)
         if result.history is not None:
-            self.log_iterations(name, _np(robot.kinematics(result.history[b], validate=False).positions[..., 0, :]))
+            self.log_iterations(name, as_numpy(robot.kinematic_state(result.history[b], validate=False).positions[..., 0, :]))
         self.log_costs(name, {"total": result.cost[b], **{k: v[b] for k, v in result.term_costs.items()}},
-                       weights=result.term_weights(b))
-        points = _np(robot.kinematics(q, validate=False).positions)  # (N, 1 + U, P): EE, then the body spheres
+                       weights=result.term_weights(b), given_weights=result.term_weights(b, given=True))
+        points = as_numpy(robot.kinematic_state(q, validate=False).positions)  # (N, 1 + U, P): EE, then the body spheres
         self.log_path(name, points[:, 0], entity=final_entity or f"world/plans/{name}/final")
         self.log_arm(name, robot.skeleton(q), ee_trace=False, joints=not body)  # the final EE path is static
         if body:

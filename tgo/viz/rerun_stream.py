@@ -36,7 +36,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from tgo.viz.blueprint import make_blueprint, scene_view
-from tgo.viz.drawing import _ORDER_2D, _PALETTE, PLAN_COLORS, ArrayLike, _check_ndim, _np
+from tgo.viz.drawing import ORDER_2D, PALETTE, PLAN_COLORS, ArrayLike, check_ndim, as_numpy
 
 __all__ = ["TaskSpaceStream"]
 
@@ -127,7 +127,7 @@ class TaskSpaceStream:
         if key in PLAN_COLORS:
             return PLAN_COLORS[key]
         if key not in self._plan_colors:
-            self._plan_colors[key] = _PALETTE[len(self._plan_colors) % len(_PALETTE)]
+            self._plan_colors[key] = PALETTE[len(self._plan_colors) % len(PALETTE)]
         return self._plan_colors[key]
 
     # ------------------------------------------------------------------ task space
@@ -143,7 +143,7 @@ class TaskSpaceStream:
 
     def _task(self, x: ArrayLike, name: str, ndim: int | None = None, layout: str = "") -> np.ndarray:
         """``x`` as float64 with last axis P (fixing the recording's P on first use)."""
-        a = _np(x)
+        a = as_numpy(x)
         if a.ndim == 0 or a.shape[-1] not in (2, 3):
             raise ValueError(f"{name}: last axis must be P = 2 or 3, got shape {a.shape}")
         if self.dims is None:
@@ -151,7 +151,7 @@ class TaskSpaceStream:
         elif a.shape[-1] != self.dims:
             raise ValueError(f"{name}: this recording has P = {self.dims} task axes, got shape {a.shape}")
         if ndim is not None:
-            _check_ndim(a, ndim, name, layout)
+            check_ndim(a, ndim, name, layout)
         return a
 
     def _extend(self, points: np.ndarray, radii: np.ndarray | float = 0.0) -> None:
@@ -168,19 +168,19 @@ class TaskSpaceStream:
     def _strips(self, strips, color, radius: float, layer: str, labels=None):
         """Line strips (each (n, P)) of this recording's dimension."""
         if self.dims == 2:
-            return rr.LineStrips2D(strips, colors=[color], radii=[radius], labels=labels, draw_order=_ORDER_2D[layer])
+            return rr.LineStrips2D(strips, colors=[color], radii=[radius], labels=labels, draw_order=ORDER_2D[layer])
         return rr.LineStrips3D(strips, colors=[color], radii=[radius], labels=labels)
 
     def _points(self, points: np.ndarray, color, radii, layer: str):
         if self.dims == 2:
-            return rr.Points2D(points, colors=[color], radii=radii, draw_order=_ORDER_2D[layer])
+            return rr.Points2D(points, colors=[color], radii=radii, draw_order=ORDER_2D[layer])
         return rr.Points3D(points, colors=[color], radii=radii)
 
     def _spheres(self, centers: np.ndarray, radii: np.ndarray, color):
         """Spheres as points with radii in metres: shaded spheres in 3-D (``Points3D``, far
         cheaper to draw than ellipsoid meshes), discs in 2-D (``Points2D``)."""
         if self.dims == 2:
-            return rr.Points2D(centers, radii=radii, colors=[color], draw_order=_ORDER_2D["obstacle"])
+            return rr.Points2D(centers, radii=radii, colors=[color], draw_order=ORDER_2D["obstacle"])
         return rr.Points3D(centers, radii=radii, colors=[color])
 
     # ------------------------------------------------------------------ timelines
@@ -192,7 +192,7 @@ class TaskSpaceStream:
         """One row per waypoint of ``columns`` (partitioned into N rows) on timeline ``waypoint``
         (and at ``iteration`` on ``iteration``), with the ``style`` components logged once, statically."""
         if self.dims == 2 and layer is not None:
-            style = {**style, "draw_order": _ORDER_2D[layer]}
+            style = {**style, "draw_order": ORDER_2D[layer]}
         rec = self._rec()
         rec.log(entity, archetype.from_fields(**style), static=True)
         indexes = [rr.TimeColumn("waypoint", sequence=np.arange(N))]
@@ -207,10 +207,13 @@ class TaskSpaceStream:
         view (2-D for P = 2, 3-D with an eye at the front right, above) at three quarters of the
         width, the cost plots stacked on the right (one per entry of ``plot`` in
         :meth:`tgo.viz.recording.Recording.log_costs`), the time panel on ``iteration`` (else
-        ``waypoint``), the blueprint and selection panels collapsed."""
+        ``waypoint``), the blueprint and selection panels collapsed. The scene view's title names
+        each timeline the recording has and what it shows."""
         notes = []
         if self._plans_per_iteration:
             notes.append("timeline iteration: the plans per iteration")
+        elif self._last_iteration is not None:  # no plan history: the costs alone are on it
+            notes.append("timeline iteration: the cost curves")
         if self._waypoints:
             notes.append("timeline waypoint: the arm along the final plan")
         timeline = "iteration" if self._last_iteration is not None else "waypoint" if self._waypoints else None

@@ -15,10 +15,9 @@ from __future__ import annotations
 import contextlib
 import statistics
 import time
-from pathlib import Path
-
 import torch
 
+from tgo.core.package_data import data_path
 from tgo.optim.planner import Planner
 from tgo.optim.planner_config import PlannerConfig
 from tgo.robot.robot import Robot
@@ -43,12 +42,12 @@ def bench_evaluation(cases: dict, order: int, repeats: int, device) -> dict:
 
     results: dict = {}
     for name, (planner, init, scene, guide) in cases.items():
-        fn = compiled_evaluation(planner, device)
+        fn = compiled_evaluation(Planner.evaluate, planner.compile_key(), planner.robot, device)
         if fn is None:
             results[name] = {"skipped": "compiling failed on this device (see the warning)"}
             continue
         B = init.shape[0]
-        lam = planner._weights(None, B, init)
+        lam = planner.term_weights(None, B, init)
         terms = planner.build_terms(scene, guide, init, lam)
         S = planner.config.subsamples
 
@@ -106,11 +105,11 @@ def bench_broad_phase(spec, repeats: int, dtype, device) -> dict:
     robot = Robot.builtin("panda")
     init, _ = panda_problems(robot, 1, int(spec.waypoints), 0, dtype=dtype, device=device)
     planner = Planner(robot, PlannerConfig(method="chomp", weights=[1.0, 1000.0, 0.0, 0.0], subsamples=int(spec.subsamples)))
-    lam = planner._weights(None, 1, init)
+    lam = planner.term_weights(None, 1, init)
     (lx, ly), v = spec.table, float(spec.voxel)
     grid = torch.stack(torch.meshgrid(torch.arange(-lx / 2, lx / 2, v), torch.arange(-ly / 2, ly / 2, v), indexing="ij"), -1).reshape(-1, 2)
     table = torch.cat([grid, torch.zeros(len(grid), 1)], 1).to(dtype)
-    data = Path(__file__).resolve().parents[1] / "data"
+    data = data_path("")
     clouds = [torch.as_tensor(load_point_cloud(data / f), dtype=dtype) for f in spec.clouds]
     scenes = {"table": Scene.from_points(table, v), "cli_clouds": Scene.from_points(torch.cat(clouds), 0.02)}
     out = {}

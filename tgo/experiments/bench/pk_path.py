@@ -23,17 +23,17 @@ __all__ = ["PkPathRobot"]
 class PkState(KinematicState):
     """A :class:`KinematicState` whose Jᵀg uses pk's per-link ``SerialChain.jacobian``."""
 
-    q: Tensor | None = None
+    q: Tensor | None = None  # (Bf, D) the configurations of the FK pass
+    serials: dict | None = None  # link -> (pk SerialChain, its joint columns, its points)
 
     def vjp(self, point_grads: Tensor) -> Tensor:
-        robot: PkPathRobot = self.robot
         q = self.q
         Bf = q.shape[0]
         g = point_grads.reshape(Bf, -1, point_grads.shape[-1])  # (Bf, K, P)
-        axes = list(robot.task_axes)
-        out = q.new_zeros(Bf, robot.dof)
+        axes = self.layout.task_index
+        out = q.new_zeros(Bf, q.shape[1])
         pw = self.points_world.transpose(0, 1)  # (Bf, K, 3)
-        for link, (serial, cols, points) in robot._serials(q).items():
+        for link, (serial, cols, points) in self.serials.items():
             J6, T = serial.jacobian(q[:, cols], ret_eef_pose=True)  # FK again, (Bf, 6, d), (Bf, 4, 4)
             r = pw[:, points] - T[:, None, :3, 3]  # (Bf, k, 3) lever from the link origin
             Jv, Jw = J6[:, None, :3], J6[:, None, 3:]  # (Bf, 1, 3, d)
@@ -69,21 +69,18 @@ class PkPathRobot(Robot):
             self._pk_cache[key] = (chain, serials)
         return self._pk_cache[key]
 
-    def _serials(self, like: Tensor) -> dict:
-        return self._pk(like)[1]
-
-    def kinematics(self, q: Tensor, validate: bool = True) -> KinematicState:
+    def kinematic_state(self, q: Tensor, validate: bool = True) -> KinematicState:
         if validate:
             self.check_configuration(q)
-        c = self._consts(q)
-        chain = self._pk(q)[0]
+        c = self.layout(q)
+        chain, serials = self._pk(q)
         qf = q.reshape(-1, self.dof)
         T = chain.forward_kinematics_tensor(qf, analytical_grad=False)  # (F, Bf, 4, 4)
-        Tp = T[c["point_frame_idx"]]
-        pw = (Tp[..., :3, :3] @ c["point_offsets"][:, None, :, None]).squeeze(-1) + Tp[..., :3, 3]
-        Td = T[c["dof_frame_idx"]]
-        z = (Td[..., :3, :3] @ c["axes"][:, None, :, None]).squeeze(-1)
-        pos = pw[..., c["task_axes"]].transpose(0, 1)
-        st = PkState(pos.reshape(*q.shape[:-1], *pos.shape[1:]), z, Td[..., :3, 3], pw, self, q.shape[:-1])
-        st.q = qf
+        Tp = T[c.point_frame_idx]
+        pw = (Tp[..., :3, :3] @ c.point_offsets[:, None, :, None]).squeeze(-1) + Tp[..., :3, 3]
+        Td = T[c.motion_frame_idx]
+        z = (Td[..., :3, :3] @ c.axes[:, None, :, None]).squeeze(-1)
+        pos = pw[..., c.task_index].transpose(0, 1)
+        st = PkState(pos.reshape(*q.shape[:-1], *pos.shape[1:]), z, Td[..., :3, 3], pw, c, q.shape[:-1])
+        st.q, st.serials = qf, serials
         return st

@@ -136,9 +136,10 @@ def bench_ur5_example(repeats: int) -> dict:
     import tempfile
 
     from tgo import cli
+    from tgo.core.package_data import data_path
     from tgo.robot.packages import find_example_robot_data
 
-    data = Path(__file__).resolve().parents[1] / "data" / "ur5_example"
+    data = data_path("ur5_example")
     urdf = find_example_robot_data() / "robots" / "ur_description" / "urdf" / "ur5_robot.urdf"
     times, metrics = [], None
     for _ in range(max(1, repeats)):
@@ -168,7 +169,7 @@ def bench_panda_tuning(quick: bool = False) -> dict:
     import tempfile
 
     from tgo import cli
-    from tgo import data_path
+    from tgo.core.package_data import data_path
 
     folder = data_path("panda_tuning")
     with tempfile.TemporaryDirectory(prefix="tgo-bench-tune-") as tmp:
@@ -201,7 +202,7 @@ def bookshelf(cfg, robot: Robot, dtype, device, quick: bool) -> dict:
     robot = without_immobile_spheres(robot)  # spheres on joint 1's axis sit inside the robot stand
     path = Path(cfg.bookshelf) if cfg.bookshelf else None
     if path is None:
-        from tgo import data_path
+        from tgo.core.package_data import data_path
 
         path = data_path("motionbenchmaker/bookshelf_small_panda.yaml")
     problems = load_motionbenchmaker(path)

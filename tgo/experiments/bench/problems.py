@@ -34,7 +34,7 @@ def panda_problems(robot: Robot, B: int, N: int, num_obstacles: int, seed: int =
     q1 = lo + span * (0.35 + 0.3 * torch.rand(B, robot.dof, generator=g, dtype=torch.float64))
     s = torch.linspace(0, 1, N, dtype=torch.float64)[None, :, None]
     init = q0[:, None] + (q1 - q0)[:, None] * s
-    pts = robot.kinematics(init).positions[:, :, 1:]  # (B, N, U, 3) body spheres along the path
+    pts = robot.kinematic_state(init).positions[:, :, 1:]  # (B, N, U, 3) body spheres along the path
     flat = pts.reshape(B, -1, 3)
     pick = torch.randint(0, flat.shape[1], (B, num_obstacles), generator=g)
     centers = torch.gather(flat, 1, pick[..., None].expand(-1, -1, 3))

@@ -95,7 +95,7 @@ def kernel_call(robot: Robot, q: Tensor) -> Callable[[], Tensor]:
 
     def run():
         nonlocal g
-        st = robot.kinematics(q, validate=False)
+        st = robot.kinematic_state(q, validate=False)
         if g is None:
             g = torch.ones_like(st.positions)
         return st.vjp(g)

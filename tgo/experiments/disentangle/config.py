@@ -13,15 +13,14 @@ reuse the planar experiment's schemas (:mod:`tgo.experiments.config`). Lengths a
 from __future__ import annotations
 
 import dataclasses
-import enum
 from typing import Any, Optional
 
-from tgo.experiments.config import ExperimentConfig, OptimizerConfig, PlannerGroup, WeightsConfig
+from tgo.experiments.config import ChoiceEnum, ExperimentConfig, OptimizerConfig, PlannerGroup, WeightsConfig
 
 __all__ = ["PandaSceneKind", "PandaSceneConfig", "SuccessConfig", "VoxelConfig", "DisentangleConfig", "register"]
 
 
-class PandaSceneKind(enum.Enum):
+class PandaSceneKind(ChoiceEnum):
     mid = "mid"  # Fig. 7(a): an obstacle cuts the loop, where the variance is low
     end = "end"  # Fig. 7(b): obstacles near the end, where the variance is high
     random = "random"  # benchmark: seeded random can positions and obstacle placements

@@ -16,6 +16,7 @@ Example::
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Sequence
@@ -25,9 +26,12 @@ import torch
 from torch import Tensor
 
 from tgo.demos.demonstrations import Demonstrations
-from tgo.robot.robot import PANDA_HOME, Robot
+from tgo.demos.distribution import TrajectoryDistribution
+from tgo.robot.builtin import PANDA_HOME
+from tgo.robot.robot import Robot
 
 __all__ = [
+    "DemonstrationModel",
     "CAN_RADIUS",
     "CAN_HEIGHT",
     "LOOP_RADIUS",
@@ -216,6 +220,16 @@ def make_demos(num: int = 8, seed: int = 5, robot: Robot | None = None, contexts
 
 def load_demos(path: str | Path | None = None) -> Demonstrations:
     """The shipped demonstration set (``tgo/data/panda_demos.npz``) or the one at ``path``."""
-    from tgo import data_path
+    from tgo.core.package_data import data_path
 
     return Demonstrations.load(path or data_path(DEMO_FILE))
+
+
+@dataclasses.dataclass
+class DemonstrationModel:
+    """A conditioned demonstration distribution and the phases of its motion (fractions of t)."""
+
+    demos: Demonstrations  # aligned, smoothed, resampled
+    dist: TrajectoryDistribution
+    cond: object  # ConditionalDistribution, batch B
+    loop: tuple[float, float]  # loop phase [start, end] in normalized time

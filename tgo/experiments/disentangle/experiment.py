@@ -14,7 +14,7 @@ The experiment is spread over these modules:
 * :mod:`~tgo.experiments.disentangle.clouds`: point clouds of the can and the obstacles;
 * :mod:`~tgo.experiments.disentangle.scenes`: their voxel sphere sets, the shipped scenes ``mid``
   and ``end`` and seeded random ones;
-* :mod:`~tgo.experiments.metrics`: the task-success metric (:func:`~tgo.experiments.metrics.task_metrics`);
+* :mod:`~tgo.experiments.disentangle.task`: the task-success metric (:func:`~tgo.experiments.disentangle.task.task_metrics`);
 * this module: the demonstration distribution conditioned on the can (:func:`fit_model`), the
   problems (:func:`build_problems`) and :func:`run`, the Hydra experiment behind
   ``scripts/disentangle.py`` (tgo and CHOMP from the same initial trajectory; metrics.json,
@@ -30,7 +30,6 @@ Example::
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from pathlib import Path
 
@@ -47,12 +46,13 @@ from tgo.robot.robot import Robot
 from tgo.scene.scene import Scene
 from tgo.experiments import runner
 from tgo.experiments.config import planner_config
-from tgo.experiments.disentangle.demos import load_demos
+from tgo.experiments.disentangle.demos import DemonstrationModel, load_demos
 from tgo.experiments.disentangle.scenes import SceneData, random_scenes, shipped_scene
-from tgo.experiments.metrics import plan_metrics, progress_line, task_metrics, task_summary
+from tgo.experiments.disentangle.task import task_metrics, task_summary
+from tgo.experiments.metrics import plan_metrics, progress_line
 from tgo.experiments.runner import OTHER, ee_path, enum_value, to_numpy
 
-__all__ = ["DemonstrationModel", "reference_index", "align_demos", "fit_model", "build_problems", "run"]
+__all__ = ["reference_index", "align_demos", "fit_model", "build_problems", "run"]
 
 
 def reference_index(demos: Demonstrations) -> int:
@@ -90,16 +90,6 @@ def align_demos(demos: Demonstrations, robot: Robot, features: str = "relative",
     aligned = Demonstrations(feats, names=demos.names).align(reference=ref)
     q = [t[:, 3:] / w for t in aligned.trajectories]
     return Demonstrations(q, demos.contexts, demos.names, demos.metadata)
-
-
-@dataclasses.dataclass
-class DemonstrationModel:
-    """A conditioned demonstration distribution and the phases of its motion (fractions of t)."""
-
-    demos: Demonstrations  # aligned, smoothed, resampled
-    dist: TrajectoryDistribution
-    cond: object  # ConditionalDistribution, batch B
-    loop: tuple[float, float]  # loop phase [start, end] in normalized time
 
 
 def fit_model(cfg_or_demos, robot: Robot, contexts, waypoints: int = 64, align_smooth: float = 3.0, bandwidth: float = 0.1,

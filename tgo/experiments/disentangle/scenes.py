@@ -57,7 +57,7 @@ def build_scene(can: np.ndarray, obstacles: np.ndarray, resolution: float, radiu
 
 
 def _find_data(name: str | Path) -> Path:
-    from tgo import data_path
+    from tgo.core.package_data import data_path
 
     p = Path(name)
     return p if p.is_file() or p.is_absolute() else data_path(SCENE_DIR) / p

@@ -8,7 +8,7 @@ inside a sphere of its cover.
 Example::
 
     import numpy as np
-    from tgo.robot.primitive_covers import cover_shape
+    from tgo.robot.spheres.primitive_covers import cover_shape
     from tgo.robot.urdf import CollisionShape
     can = CollisionShape("link", "cylinder", np.eye(4), {"radius": 0.05, "length": 0.3})
     centres, radii = cover_shape(can, spacing=0.5, box_cells=2, mesh_pitch=0.02, base_dir=None, package_dirs=None)

@@ -1,7 +1,7 @@
 """A link's collision geometry as solids: meshes, hull, samples, and unions of spheres against them.
 
 :func:`link_geometry` turns a URDF's ``<collision>`` shapes into trimesh meshes per link (primitives
-become meshes); the sphere fit (:mod:`tgo.robot.sphere_fit`) samples their surfaces and, by generalized
+become meshes); the sphere fit (:mod:`tgo.robot.spheres.fit`) samples their surfaces and, by generalized
 winding numbers (:func:`winding_number`), their interiors, and measures a union of spheres against
 them: its distance to points (:func:`distance_to_union`), its Monte Carlo volume and how far it
 sticks out of the link's convex hull.
@@ -12,7 +12,7 @@ sampling: it lies inside the exact hull, so the volume ratio and the overshoot r
 Example::
 
     import numpy as np, trimesh
-    from tgo.robot.link_geometry import distance_to_union, winding_number
+    from tgo.robot.spheres.link_geometry import distance_to_union, winding_number
     ball = trimesh.creation.icosphere(subdivisions=3, radius=0.1)
     winding_number(ball, np.array([[0.0, 0, 0], [0.2, 0, 0]]))        # ~[1, 0]
     distance_to_union(np.array([[0.3, 0, 0]]), np.zeros((1, 3)), np.array([0.1]))   # [0.2]
@@ -26,7 +26,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from tgo.robot.primitive_covers import load_collision_mesh
+from tgo.robot.spheres.primitive_covers import load_collision_mesh
 from tgo.robot.urdf import CollisionShape, collision_shapes
 
 __all__ = ["link_geometry", "link_mesh", "winding_number", "sample_link", "distance_to_union", "union_volume", "overshoot"]

@@ -19,12 +19,12 @@ The fit is checked, per link, on fresh samples (another seed):
   the link's convex hull;
 * ``overshoot_m``: how far the union's surface sticks out beyond the convex hull.
 
-The hull is that of :mod:`tgo.robot.link_geometry` (an inner hull for a link of many vertices).
+The hull is that of :mod:`tgo.robot.spheres.link_geometry` (an inner hull for a link of many vertices).
 
 Example::
 
     from tgo.robot.packages import find_example_robot_data
-    from tgo.robot.sphere_fit import SphereFitConfig, fit_links, fit_urdf, link_geometry
+    from tgo.robot.spheres.fit import SphereFitConfig, fit_links, fit_urdf, link_geometry
 
     path = find_example_robot_data() / "robots/ur_description/urdf/ur5_robot.urdf"
     urdf = path.read_text()
@@ -48,10 +48,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from tgo.robot.body_spheres import BodySpheres
+from tgo.robot.spheres.body_spheres import BodySpheres
 from tgo.core.checked_fields import check_fields, count, number
-from tgo.robot.link_geometry import distance_to_union, link_geometry, link_mesh, overshoot, sample_link, union_volume
-from tgo.robot.k_spheres import fit_k, grow, set_cover
+from tgo.robot.spheres.link_geometry import distance_to_union, link_geometry, link_mesh, overshoot, sample_link, union_volume
+from tgo.robot.spheres.k_spheres import fit_k, grow, set_cover
 from tgo.robot.urdf import collision_shapes, static_links
 
 __all__ = [
@@ -65,7 +65,6 @@ __all__ = [
     "fit_urdf",
     "fit_request",
     "split_options",
-    "record_fit",
 ]
 
 # Spheres shared among all fitted links unless a budget is given (at least two per link; the links
@@ -80,7 +79,7 @@ class FitLinks(str, enum.Enum):
     """Which links get fitted spheres: ``auto`` those with a mesh or a box among their collision
     shapes (spheres and cylinders alone keep their exact covers), ``all`` every link with
     collision geometry, ``none`` no link (meshes voxelized, boxes gridded, as
-    :meth:`tgo.BodySpheres.from_urdf` with ``fit="none"``)."""
+    :meth:`tgo.BodySpheres.from_urdf`)."""
 
     AUTO = "auto"
     ALL = "all"
@@ -272,7 +271,7 @@ class _LinkFitter:
             if self._covers is None:
                 self._covers = set_cover(self.cover, self.interior, self.surface, self.counts, cfg.slack,
                                           np.random.default_rng([seed[0], 3, *seed[1:]]))
-            tries = [fit_k(self.cover, self.interior, k, cfg, np.random.default_rng([seed[0], k, *seed[1:]]))]
+            tries = [fit_k(self.cover, self.interior, k, np.random.default_rng([seed[0], k, *seed[1:]]), cfg.iterations, cfg.slack)]
             if k in self._covers:
                 tries.append(self._covers[k])
             for c, r in tries:  # both already stop ``slack`` short of their samples
@@ -381,39 +380,10 @@ def _fit_urdf(urdf, base_dir, package_dirs, cfg: SphereFitConfig, links, cover_o
     fit = fit_links(link_geometry(urdf, base_dir, package_dirs, chosen), cfg) if chosen else SphereFit((), None, cfg)
     others = None
     if rest:
-        others = BodySpheres.from_urdf(urdf, links=rest, base_dir=base_dir, package_dirs=package_dirs, fit="none", **cover_options)
+        others = BodySpheres.from_urdf(urdf, links=rest, base_dir=base_dir, package_dirs=package_dirs, **cover_options)
     if not chosen and not rest:
         on_static = sorted({sh.link for sh in collision_shapes(urdf)} & static)
         if on_static:
             raise ValueError(f"body spheres: every collision shape is on a link that no joint moves ({on_static})")
         raise ValueError("body spheres: the URDF has no collision shapes" + (f" on links {list(links)}" if links else ""))
     return SphereFit(fit.links, others, cfg)
-
-
-# ---------------------------------------------------------------------- recording
-def record_fit(fit: SphereFit, geometry: Mapping[str, Sequence[tuple]], frames: Mapping[str, np.ndarray], path: str | Path) -> Path:
-    """An ``.rrd`` of the spheres over the collision meshes: ``world/links/{link}`` carries the
-    link's pose ``frames[link]`` (4, 4), with ``/collision`` (the link's meshes, ``Mesh3D``) and
-    ``/spheres`` (``Ellipsoids3D``) in the link frame."""
-    import rerun as rr
-
-    from tgo.viz.recording import Recording
-
-    body = fit.body
-    names = np.asarray(body.links)
-    with Recording(path, recording_name="tgo body spheres") as rec:
-        for link in dict.fromkeys([*geometry, *body.links]):
-            T = np.asarray(frames.get(link, np.eye(4)), dtype=np.float64)
-            ent = f"world/links/{link}"
-            rec.stream.log(ent, rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]), static=True)
-            for i, (mesh, M) in enumerate(geometry.get(link, ())):
-                m = mesh.copy()
-                m.apply_transform(np.asarray(M, dtype=np.float64))
-                rec.stream.log(f"{ent}/collision/{i}", rr.Mesh3D(vertex_positions=m.vertices.astype(np.float32),
-                               triangle_indices=m.faces.astype(np.uint32), vertex_normals=m.vertex_normals.astype(np.float32),
-                               albedo_factor=(170, 170, 190, 255)), static=True)
-            mask = names == link
-            if mask.any():
-                rec.stream.log(f"{ent}/spheres", rr.Ellipsoids3D(centers=body.offsets[mask], radii=body.radii[mask],
-                               colors=[(230, 120, 30, 110)], fill_mode=rr.components.FillMode.Solid), static=True)
-    return Path(path)

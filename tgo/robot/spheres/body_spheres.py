@@ -3,12 +3,12 @@
 :class:`BodySpheres` are given explicitly (a list of spheres/segments per link, or a YAML file of
 them) or derived from a URDF's ``<collision>`` shapes (:meth:`BodySpheres.from_urdf`): spheres stay
 spheres, cylinders become chains of spheres, boxes are covered by a grid of spheres and meshes are
-covered through trimesh voxels (:mod:`tgo.robot.primitive_covers`), or a compact set is fitted
-(:mod:`tgo.robot.sphere_fit`).
+covered through trimesh voxels (:mod:`tgo.robot.spheres.primitive_covers`), or a compact set is fitted
+(:mod:`tgo.robot.spheres.fit`).
 
 Example::
 
-    from tgo.robot.body_spheres import BodySpheres
+    from tgo.robot.spheres.body_spheres import BodySpheres
     body = BodySpheres.from_link_spheres({"link2": [{"offset": [0.2, 0, 0], "radius": 0.05},
                                                     {"start": [0, 0, 0], "end": [0.4, 0, 0], "count": 4, "radius": 0.04}]})
     body.links, body.radii                 # 5 spheres on link2
@@ -24,7 +24,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import yaml
 
-from tgo.robot.primitive_covers import cover_shape
+from tgo.robot.spheres.primitive_covers import cover_shape
 from tgo.robot.urdf import collision_shapes
 
 __all__ = ["BodySpheres"]
@@ -120,8 +120,6 @@ class BodySpheres:
         base_dir: str | Path | None = None,
         package_dirs: Mapping[str, str | Path] | Sequence[str | Path] | None = None,
         prune: bool = True,
-        fit: str = "none",
-        fit_options: Mapping | None = None,
     ) -> "BodySpheres":
         """Spheres covering every ``<collision>`` shape of a URDF (text), in link frames.
 
@@ -140,17 +138,8 @@ class BodySpheres:
 
         ``links`` restricts the result to those links. With ``prune``, spheres that lie inside
         another sphere of the same link are dropped. Links that cannot move are not dropped here
-        (:class:`Robot` does that).
-
-        ``fit`` ``"auto"`` or ``"all"`` fits a compact set of spheres to the links with a mesh or
-        box (``"auto"``) or to every link (``"all"``) instead (:func:`tgo.robot.sphere_fit.fit_urdf`, with
-        ``fit_options`` as :class:`tgo.robot.sphere_fit.SphereFitConfig` fields, e.g. ``budget``)."""
-        if fit != "none":
-            from tgo.robot.sphere_fit import SphereFitConfig, fit_urdf
-
-            cfg = SphereFitConfig.from_mapping({**dict(fit_options or {}), "fit": fit})
-            return fit_urdf(urdf, base_dir, package_dirs, cfg, links, spacing=spacing, box_cells=box_cells,
-                            mesh_pitch=mesh_pitch, prune=prune).body
+        (:class:`Robot` does that). A compact set fitted to the meshes instead is
+        :func:`tgo.robot.spheres.fit.fit_urdf`, which covers the links it does not fit with these."""
         if not spacing > 0:
             raise ValueError(f"body spheres: expected spacing > 0, got {spacing}")
         shapes = collision_shapes(urdf)

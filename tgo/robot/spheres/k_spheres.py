@@ -4,28 +4,24 @@
 least power distance |p - c|² - r², each centre moves towards the centre of the smallest ball
 around its samples, the radius reaches its farthest sample); :func:`set_cover` picks interior
 samples as centres, with their distance to the surface plus a margin as radius, greedily;
-:func:`grow` widens radii until every point lies within a slack of the union. :mod:`tgo.robot.sphere_fit`
+:func:`grow` widens radii until every point lies within a slack of the union. :mod:`tgo.robot.spheres.fit`
 tries both fits per sphere count and keeps the better one.
 
 Example::
 
     import numpy as np
-    from tgo.robot.k_spheres import fit_k, grow
-    from tgo.robot.sphere_fit import SphereFitConfig
+    from tgo.robot.spheres.k_spheres import fit_k, grow
     rng = np.random.default_rng(0)
     pts = rng.uniform(-0.1, 0.1, (500, 3)) * [3, 1, 1]      # a slab 0.6 x 0.2 x 0.2 m
-    c, r = fit_k(pts, pts, 3, SphereFitConfig(), rng)        # (3, 3), (3,)
+    c, r = fit_k(pts, pts, 3, rng, iterations=10, slack=0.002)  # (3, 3), (3,)
     r = grow(pts, c, r, 0.002)                               # every point within 2 mm of the union
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
-
-if TYPE_CHECKING:
-    from tgo.robot.sphere_fit import SphereFitConfig
 
 __all__ = ["fit_k", "set_cover", "grow"]
 
@@ -55,7 +51,7 @@ def _kmeans(points: np.ndarray, k: int, rng, iterations: int = 20) -> np.ndarray
     return c
 
 
-def fit_k(cover: np.ndarray, interior: np.ndarray, k: int, cfg: SphereFitConfig, rng) -> tuple[np.ndarray, np.ndarray]:
+def fit_k(cover: np.ndarray, interior: np.ndarray, k: int, rng, iterations: int, slack: float) -> tuple[np.ndarray, np.ndarray]:
     """k spheres (or fewer) whose radii + slack reach every point of ``cover``, refined to a small
     Σ r³: each point goes to the sphere of least power distance |p - c|² - r², then each centre moves to
     the centre of the smallest ball around its points (Bădoiu–Clarkson steps towards the
@@ -66,7 +62,7 @@ def fit_k(cover: np.ndarray, interior: np.ndarray, k: int, cfg: SphereFitConfig,
     c = _kmeans(interior if len(interior) >= k else cover, k, rng).copy()
     r = np.zeros(len(c))
     best = None
-    for _ in range(cfg.iterations):
+    for _ in range(iterations):
         d = cdist(cover, c)  # (n, k)
         lab = np.argmin(d * d - r[None] ** 2, 1)  # power distance: the sphere it sticks out of least
         used = np.bincount(lab, minlength=len(c)) > 0
@@ -88,7 +84,7 @@ def fit_k(cover: np.ndarray, interior: np.ndarray, k: int, cfg: SphereFitConfig,
         r = np.zeros(len(c))
         np.maximum.at(r, lab, dd)
     _, c, r = best
-    return c, np.maximum(r - cfg.slack, 0.0)
+    return c, np.maximum(r - slack, 0.0)
 
 
 def set_cover(cover: np.ndarray, interior: np.ndarray, surface: np.ndarray, counts: Sequence[int], slack: float, rng) -> dict:
