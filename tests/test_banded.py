@@ -22,7 +22,8 @@ from tgo.linalg.band_storage import (
     block_banded_matvec,
     block_banded_to_dense,
 )
-from tgo.linalg.banded import BandedCholesky, BlockBandedCholesky, banded_cholesky, solve_banded_spd
+from tgo.linalg.banded import BandedCholesky, banded_cholesky, solve_banded_spd
+from tgo.linalg.block_banded import BlockBandedCholesky
 
 DTYPE = torch.float64
 SEED = 1234
@@ -487,7 +488,7 @@ BASES = ("cyclic", "default")
 @pytest.fixture(params=BASES)
 def base(request, monkeypatch):
     if request.param == "cyclic":
-        monkeypatch.setattr(tgo.linalg.banded, "DENSE_BASE_WORK", 0)
+        monkeypatch.setattr(tgo.linalg.block_banded, "DENSE_BASE_WORK", 0)
     return request.param
 
 

@@ -205,6 +205,21 @@ def test_a_context_outside_the_demonstrated_range_is_reported_once(tmp_path, cap
     assert sum("outside the demonstrated range" in w for w in m["warnings"]) == 1
 
 
+def test_settings_that_contradict_each_other_are_input_errors(tmp_path, capsys):
+    """A negative weight, or the functional gradient with the LM step, is an input error (exit
+    2) that names the settings; --step covariant makes a config file's functional gradient valid."""
+    code, _, stderr = run(["plan", *PLANAR, "--weights", 1, -5, 0, 0, "--out", tmp_path / "w", "--quiet"], capsys)
+    assert code == cli.EXIT_INPUT and "weights: expected obs >= 0, got -5.0" in stderr, stderr
+    config = tmp_path / "functional.yaml"
+    config.write_text("gradient: functional\n")
+    code, _, stderr = run(["plan", *PLANAR, "--config", config, "--iterations", 2, "--out", tmp_path / "lm", "--quiet"],
+                          capsys)
+    assert code == cli.EXIT_INPUT and "step 'lm' with gradient 'functional'" in stderr, stderr
+    code, _, stderr = run(["plan", *PLANAR, "--config", config, "--step", "covariant", "--iterations", 2,
+                           "--out", tmp_path / "covariant", "--quiet"], capsys)
+    assert code == cli.EXIT_OK, stderr
+
+
 def test_start_and_goal_overrides_are_the_plans_ends(tmp_path, capsys):
     out = tmp_path / "run"
     start, goal = [-0.6, 0.8, 0.6], [0.5, 0.4, 0.3]

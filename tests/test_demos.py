@@ -307,10 +307,10 @@ def test_dtw_c_path_equals_the_python_path():
     pytest.importorskip("dtaidistance.dtw_cc")
     from dtaidistance import dtw_ndim
 
-    from tgo.demos.demonstrations import _warping_path
+    from tgo.demos.time_alignment import warping_path
 
     rng = np.random.default_rng(3)
     for D in (1, 2, 7):
         a, b = rng.random((40, D)), rng.random((55, D))
         a.setflags(write=False)
-        assert _warping_path(dtw_ndim, a, b) == dtw_ndim.warping_path(a, b)
+        assert warping_path(dtw_ndim, a, b) == dtw_ndim.warping_path(a, b)

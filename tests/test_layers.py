@@ -251,3 +251,17 @@ def test_the_checks_find_what_is_planted(tmp_path, source, check, expected):
     assert any(expected in str(f) for f in found), found
     clean = _package(tmp_path / "clean", {**PLANTED, "core/base.py": "def helper():\n    return 1\n"})
     assert check(clean) == []
+
+
+def test_the_readme_lists_the_layers_in_their_order_with_every_module():
+    import re
+
+    text = (ROOT.parent / "README.md").read_text()
+    section = text[text.index("## Layout\n") : text.index("\n## ", text.index("## Layout\n") + 1)]
+    rows = re.findall(r"^\| (\d+) \| `tgo/(\w+)/` \| (.*) \|$", section, re.M)
+    assert [folder for _, folder, _ in rows] == list(LAYERS)
+    assert [int(k) for k, _, _ in rows] == list(range(len(LAYERS)))
+    for _, folder, cell in rows:
+        listed = set(re.findall(r"`(\w+)`", cell))
+        modules = {p.stem for p in (ROOT / folder).rglob("*.py") if not p.name.startswith("__")}
+        assert modules <= listed, f"tgo/{folder}/: not in the README's Layout table: {sorted(modules - listed)}"

@@ -266,9 +266,10 @@ def test_a_guide_made_for_another_robot_is_refused(setup, method):
 
 
 def test_a_cost_near_zero_still_converges(setup):
-    """The tolerances are relative to |C|, floored at ``cost_floor``: a constant term that
-    shifts the cost's minimum to about 0 (as a negative manipulability term can) leaves the
-    problem as it was, and it still converges, to the same plan within the tolerances."""
+    """The tolerances are relative to max(|C|, ``cost_floor``): a constant term that puts the
+    cost's minimum at 0 (as a negative manipulability term can) leaves the problem as it was,
+    and it still converges, to its minimum. The relative test alone (``cost_floor`` 0) would ask
+    for decreases below the round-off of C there: that plan never converges."""
     from tgo.optim.cost_term import CostTerm, TermEvaluation
 
     class Offset(CostTerm):
@@ -286,13 +287,18 @@ def test_a_cost_near_zero_still_converges(setup):
     robot, guide = setup
     scene = obstacle_on_mean(guide, 0.5)
     for method, step in (("tgo", "lm"), ("chomp", "covariant")):
-        ref = tgo.Planner(robot, config(method, step=step)).plan(guide.mean_q, scene, guide)
-        assert ref.status_names == ["converged"]
-        shifted = tgo.Planner(robot, config(method, step=step), terms=[Offset(-float(ref.cost[0, -1]))])
-        res = shifted.plan(guide.mean_q, scene, guide)
-        assert abs(float(res.cost[0, -1])) < 1e-4  # C ≈ 0 at the plan, the terms are ~4
+        # the minimum as closely as the arithmetic finds it: no tolerance, until no trial lowers the cost
+        exact = dict(tolerance=0.0, gradient_tolerance=0.0, iterations=400)
+        ref = tgo.Planner(robot, config(method, step=step, **exact)).plan(guide.mean_q, scene, guide)
+        assert ref.status_names == ["stalled"]
+        offset = Offset(-float(ref.cost[0, -1]))  # the terms are about 4 there
+        res = tgo.Planner(robot, config(method, step=step), terms=[offset]).plan(guide.mean_q, scene, guide)
         assert res.status_names == ["converged"], (step, res.status_names, res.iterations)
-        assert (res.trajectory - ref.trajectory).abs().max() < 2e-3
+        assert abs(float(res.cost[0, -1])) < 1e-10
+        assert (res.trajectory - ref.trajectory).abs().max() < 1e-5
+        if step == "lm":
+            relative = tgo.Planner(robot, config(method, step=step, cost_floor=0.0), terms=[offset])
+            assert relative.plan(guide.mean_q, scene, guide).status_names != ["converged"]
 
 
 def test_plan_in_an_empty_scene():

@@ -10,8 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import tgo
-import tgo.linalg.banded
-from tgo.linalg.banded import BandedCholesky, BlockBandedCholesky
+import tgo.linalg.block_banded
+from tgo.linalg.banded import BandedCholesky
+from tgo.linalg.block_banded import BlockBandedCholesky
 from tgo.linalg.band_storage import banded_from_dense, banded_to_dense, block_banded_from_dense, block_banded_to_dense
 
 SETTINGS = settings(max_examples=25, deadline=None, derandomize=True, database=None)  # writes nothing
@@ -71,12 +72,12 @@ def test_block_banded_solve_is_backward_stable(n, D, b, B, R, seed, cyclic, spre
     A = 0.5 * (A + A.transpose(-1, -2))  # exactly symmetric
     f = torch.randn(B, n, D, R, generator=g, dtype=torch.float64)
     band = block_banded_from_dense(A, D, b)
-    saved = tgo.linalg.banded.DENSE_BASE_WORK
-    tgo.linalg.banded.DENSE_BASE_WORK = 0 if cyclic else saved
+    saved = tgo.linalg.block_banded.DENSE_BASE_WORK
+    tgo.linalg.block_banded.DENSE_BASE_WORK = 0 if cyclic else saved
     try:
         x = BlockBandedCholesky(band).solve(f)
     finally:
-        tgo.linalg.banded.DENSE_BASE_WORK = saved
+        tgo.linalg.block_banded.DENSE_BASE_WORK = saved
     assert _backward_error(A, x.reshape(B, N, R), f.reshape(B, N, R)) < BACKWARD_ERROR
     assert torch.equal(block_banded_to_dense(band), A)
 

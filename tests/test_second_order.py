@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import tgo
-from tgo.linalg.banded import BlockBandedCholesky
+from tgo.linalg.block_banded import BlockBandedCholesky
 from tgo.linalg.band_storage import block_banded_to_dense
 from tgo.optim.cost_term import CostTerm, TermEvaluation, TrajectoryKinematics
 from tgo.optim.costs import local_collision_cost

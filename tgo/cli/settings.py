@@ -34,7 +34,8 @@ def planner_config(args) -> "PlannerConfig":
         if not isinstance(data, dict):
             raise InputError(f"planner config: {args.config}: expected a mapping of PlannerConfig fields, got {type(data).__name__}")
         try:  # the file's own values first, so that what it gets wrong is reported with its name
-            PlannerConfig.from_mapping(data)
+            # (with --step, which decides whether the file's gradient is allowed)
+            PlannerConfig.from_mapping({**data, **({"step": args.step} if args.step is not None else {})})
         except ValueError as exc:
             raise InputError(f"{args.config}: {exc}") from None
         values.update(data)
@@ -47,7 +48,7 @@ def planner_config(args) -> "PlannerConfig":
     if args.compile is not None:
         values["compile"] = args.compile
     if args.weights is not None:
-        values["weights"] = Weights.from_sequence(args.weights)
+        values["weights"] = list(args.weights)  # PlannerConfig checks them (an InputError below)
     if args.cost_scale is not None:
         values["cost_scale"] = args.cost_scale
     # the command's defaults are for a robot it has not seen: weights that carry over (see README)

@@ -27,7 +27,7 @@ How a bag becomes demonstrations (:func:`read_demonstrations`):
    likewise at the first sample within ``trim_still`` of the last.
 
 :func:`tgo.inputs.load_demonstrations` then puts each demonstration on a uniform time grid of the same
-sample count (:func:`tgo.demos.demonstrations.uniform_in_time`), as it does for CSV files.
+sample count (:func:`tgo.demos.time_alignment.uniform_in_time`), as it does for CSV files.
 """
 
 from __future__ import annotations

@@ -30,7 +30,9 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-__all__ = ["Demonstrations", "uniform_in_time"]
+from tgo.demos.time_alignment import warping_path
+
+__all__ = ["Demonstrations"]
 
 FORMAT_VERSION = 1
 _META_KEY = "meta"  # int64 [format_version, M, D, has_contexts]
@@ -86,13 +88,6 @@ def _check_metadata(value: Any, where: str) -> None:
 
 
 
-def uniform_in_time(t: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Samples ``q`` (T, D) taken at strictly increasing times ``t`` (T,), linearly interpolated onto T
-    uniformly spaced times from ``t[0]`` to ``t[-1]`` (end points kept exactly)."""
-    grid = np.linspace(t[0], t[-1], len(t))  # (T,)
-    return np.stack([np.interp(grid, t, q[:, j]) for j in range(q.shape[1])], 1)  # (T, D)
-
-
 def read_npz(path: str | Path, what: str) -> dict[str, np.ndarray]:
     """All arrays of an ``.npz`` file, read without pickle; ValueError naming ``what`` if the file is
     missing or unreadable (not a zip, object arrays that need pickle, truncated, ...)."""
@@ -104,18 +99,6 @@ def read_npz(path: str | Path, what: str) -> dict[str, np.ndarray]:
             return {k: f[k] for k in f.files}
     except Exception as exc:
         raise ValueError(f"{what}: could not read {path} as a pickle-free .npz: {exc}") from exc
-
-def _warping_path(dtw_ndim, a: np.ndarray, b: np.ndarray):
-    """dtaidistance's exact DTW path, by its C library when present (same path as pure Python)."""
-    try:
-        from dtaidistance import dtw_cc  # noqa: F401  (compiled extension of the wheel)
-    except ImportError:
-        return dtw_ndim.warping_path(a, b)
-    if a.shape[1] == 1:  # dtaidistance's C n-dim path rejects D = 1
-        return dtw_ndim.warping_path(a, b)
-    # the C path takes writable float64 buffers; the demos' arrays are read-only
-    return dtw_ndim.warping_path(np.array(a, dtype=np.float64), np.array(b, dtype=np.float64), use_c=True)
-
 
 class Demonstrations:
     """M demonstrated joint trajectories ``(T_i, D)`` with optional contexts ``(M, S)``.
@@ -291,7 +274,7 @@ class Demonstrations:
             if i == ref_idx:
                 out.append(ref.copy())
                 continue
-            path = np.asarray(_warping_path(dtw_ndim, ref, np.ascontiguousarray(traj)), dtype=np.int64)  # (L, 2)
+            path = np.asarray(warping_path(dtw_ndim, ref, np.ascontiguousarray(traj)), dtype=np.int64)  # (L, 2)
             r_idx, k_idx = path[:, 0], path[:, 1]
             counts = np.bincount(r_idx, minlength=T_r)  # (T_r,)
             if counts.shape[0] != T_r or (counts == 0).any():  # a DTW path visits every index

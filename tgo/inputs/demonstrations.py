@@ -27,7 +27,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from tgo.demos.demonstrations import CONTEXTS_KEY, Demonstrations, read_npz, uniform_in_time
+from tgo.demos.demonstrations import CONTEXTS_KEY, Demonstrations, read_npz
+from tgo.demos.time_alignment import uniform_in_time
 from tgo.demos.provenance import outside_range
 from tgo.robot.robot import Robot
 from tgo.inputs.files import existing_file, input_error, read_text_file

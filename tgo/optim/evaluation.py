@@ -20,7 +20,7 @@ from typing import Callable, NamedTuple
 import torch
 from torch import Tensor
 
-from tgo.linalg.banded import BlockBandedCholesky
+from tgo.linalg.block_banded import BlockBandedCholesky
 from tgo.optim.cost_term import TermEvaluation, TrajectoryKinematics
 
 __all__ = ["Evaluation", "EvaluateFn", "check_term_shapes", "check_term_values", "compiled_evaluation", "compiled_or_none"]

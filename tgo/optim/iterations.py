@@ -14,7 +14,8 @@ import dataclasses
 import torch
 from torch import Tensor
 
-from tgo.linalg.banded import BandedCholesky, BlockBandedCholesky
+from tgo.linalg.banded import BandedCholesky
+from tgo.linalg.block_banded import BlockBandedCholesky
 from tgo.linalg.band_storage import block_banded_matvec
 from tgo.linalg.band_storage import add_bands
 from tgo.optim.plan_result import RUNNING, PlanStatus

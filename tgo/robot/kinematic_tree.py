@@ -35,48 +35,17 @@ Example::
 
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 import numpy as np
 import torch
 from torch import Tensor
 
-from tgo.robot.urdf import JointSpec, build_chain, chain_frames, parse_urdf_joints
+from tgo.robot.joint_motions import mimic_leader, motion_matrix, skew
+from tgo.robot.pk_chain import build_chain, chain_frames
+from tgo.robot.urdf import parse_urdf_joints
 
 __all__ = ["KinematicTree"]
-
-
-# ---------------------------------------------------------------------- joint motions
-def _mimic_leader(name: str, joints: dict, mimics: dict) -> tuple[str | None, float, float]:
-    """The independent joint that mimic joint ``name`` follows (through chains of mimics) and the
-    composed multiplier and offset; leader None when the chain ends at a fixed joint."""
-    mult, off, seen = 1.0, 0.0, {name}
-    while name in mimics:
-        leader, m, o = mimics[name]
-        if leader not in joints:
-            raise ValueError(f"kinematics: joint '{name}' mimics an unknown joint '{leader}'")
-        if leader in seen:
-            raise ValueError(f"kinematics: joint '{name}': the <mimic> tags form a cycle")
-        seen.add(leader)
-        mult, off = mult * m, off + mult * o
-        name = leader
-    return (None if joints[name].kind == "fixed" else name), mult, off
-
-
-def _motion_matrix(spec: "JointSpec", value: float) -> np.ndarray:
-    """(4, 4) motion of a joint at ``value`` (rad or m) about (along) its axis."""
-    T = np.eye(4)
-    if spec.kind == "prismatic":
-        T[:3, 3] = spec.axis * value
-    elif spec.kind == "revolute":
-        K = _skew(spec.axis)
-        T[:3, :3] = np.eye(3) + math.sin(value) * K + (1 - math.cos(value)) * K @ K
-    return T
-
-
-def _skew(a: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
 # ---------------------------------------------------------------------- the tree
@@ -204,7 +173,7 @@ class KinematicTree:
         """The tree of a URDF text, in pytorch-kinematics' joint and frame orders.
 
         The pytorch-kinematics chain (``chain``, or built from the text by
-        :func:`tgo.robot.urdf.build_chain`) gives only the orders (``get_joint_parameter_names``,
+        :func:`tgo.robot.pk_chain.build_chain`) gives only the orders (``get_joint_parameter_names``,
         ``idx_to_frame``, ``parents_indices``); every number comes from a float64 parse of the
         text (:func:`tgo.robot.urdf.parse_urdf_joints`). A movable joint with a ``<mimic>`` tag is not a
         DOF: its frame follows the leader joint (multiplier·q + offset); pytorch-kinematics would
@@ -231,9 +200,9 @@ class KinematicTree:
                 raise ValueError(f"kinematics: frame '{name}': no joint from '{names[parents[f]]}' to it in the URDF")
             if spec.kind != "fixed":
                 if spec.name in mimics:
-                    leader, mult, off = _mimic_leader(spec.name, by_name, mimics)
+                    leader, mult, off = mimic_leader(spec.name, by_name, mimics)
                     if leader is None:  # the leader is fixed: the follower is fixed at its offset
-                        origins[f] = link @ spec.origin @ _motion_matrix(spec, off)
+                        origins[f] = link @ spec.origin @ motion_matrix(spec, off)
                         continue
                     mimic.append((f, joint_names.index(leader), mult, off, spec.axis, spec.kind == "revolute"))
                 else:
@@ -275,7 +244,7 @@ class KinematicTree:
             C, j = acc[f], frame_joint[f]
             H[k, 0] = C.T
             if is_revolute[j]:
-                K = _skew(axes[j])
+                K = skew(axes[j])
                 H[k, 1, :3] = (C[:, :3] @ K).T
                 H[k, 2, :3] = (C[:, :3] @ K @ K).T
             else:

@@ -36,7 +36,8 @@ from tgo.robot.builtin import builtin_arguments
 from tgo.robot.kinematic_layout import KinematicLayout
 from tgo.robot.kinematic_state import KinematicState
 from tgo.robot.kinematic_tree import KinematicTree
-from tgo.robot.urdf import build_chain, fix_joints, joint_limits, planning_urdf, set_joint_limits
+from tgo.robot.pk_chain import build_chain
+from tgo.robot.urdf import fix_joints, joint_limits, planning_urdf, set_joint_limits
 from tgo.robot.spheres.fit import fit_request, fit_urdf, split_options
 
 __all__ = ["Robot"]

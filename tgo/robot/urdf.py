@@ -1,14 +1,14 @@
 """A URDF's XML: the one module that reads and edits it.
 
-tgo reads a URDF (text or bytes, any XML encoding declaration) in three ways, all here:
+tgo reads a URDF (text or bytes, any XML encoding declaration) here:
 
 * :func:`planning_urdf`, :func:`fix_joints`, :func:`set_joint_limits` edit the text that a
   :class:`tgo.Robot` is built from (what planning reads, frozen joints, joint limits);
 * :func:`parse_urdf_joints` (float64 joints, for :class:`tgo.robot.kinematic_tree.KinematicTree`),
   :func:`joint_limits`, :func:`collision_shapes`, :func:`static_links` and :func:`urdf_outline`
   (the structure the input checks of :func:`tgo.inputs.load_robot` look at) read it;
-* :func:`build_chain` builds pytorch-kinematics' chain of it, whose frame and joint orders tgo
-  follows (:func:`chain_frames`).
+* pytorch-kinematics' chain of it, whose frame and joint orders tgo follows, is built by
+  :func:`tgo.robot.pk_chain.build_chain`.
 
 Example::
 
@@ -33,8 +33,6 @@ import numpy as np
 
 from tgo.core.rotations import matrix_rpy, rpy_matrix
 
-import pytorch_kinematics as pk
-from pytorch_kinematics.urdf_parser_py.xml_reflection import core as _urdf_core
 
 __all__ = [
     "parse_urdf",
@@ -50,12 +48,7 @@ __all__ = [
     "UrdfJoint",
     "UrdfOutline",
     "urdf_outline",
-    "build_chain",
-    "chain_frames",
 ]
-
-# pytorch-kinematics' URDF parser prints a warning for every tag it does not know.
-_urdf_core.on_error = lambda message: None
 
 _JOINT_KINDS = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic", "fixed": "fixed"}
 
@@ -396,21 +389,3 @@ def urdf_outline(urdf: str | bytes) -> UrdfOutline:
         joints.append(UrdfJoint(j.get("name"), j.get("type"), link_of(j, "parent"), link_of(j, "child"),
                                 None if lim is None else (lim.get("lower"), lim.get("upper"))))
     return UrdfOutline(root.tag, [l.get("name") for l in root.findall("link")], joints, bool(root.findall("link/collision")))
-
-
-# ---------------------------------------------------------------------- pytorch-kinematics
-def build_chain(urdf: str) -> "pk.Chain":
-    """pytorch-kinematics' chain of a URDF text (tgo follows its frame and joint orders); a
-    ValueError when its parser fails."""
-    try:
-        return pk.build_chain_from_urdf(urdf)
-    except Exception as exc:  # its parser raises many kinds of errors
-        raise ValueError(f"could not parse URDF: {exc}") from exc
-
-
-def chain_frames(chain: "pk.Chain") -> tuple[list[str], list[int]]:
-    """The frame names of a chain in its order (``chain.idx_to_frame``) and each frame's parent
-    index (-1 for the root), read off its public ``parents_indices`` (root-to-frame paths)."""
-    names = [chain.idx_to_frame[i] for i in range(len(chain.idx_to_frame))]
-    parents = [int(p[-2]) if len(p) > 1 else -1 for p in chain.parents_indices]
-    return names, parents

@@ -71,7 +71,7 @@ from tgo.optim.planner_config import TERM_NAMES, Weights
 from tgo.tuning.checkpoint import CHECKPOINT_VERSION, History, check_checkpoint, replay, write_checkpoint
 from tgo.tuning.objective import CandidateScores, Objective
 from tgo.tuning.space import SCALES, SearchSpace
-from tgo.tuning.config import DEFAULT_BOUNDS, TuningConfig
+from tgo.tuning.config import TuningConfig
 
 __all__ = ["TuningResult", "tune", "CHECKPOINT_VERSION"]
 

@@ -15,7 +15,7 @@ from torch import Tensor
 
 from tgo.robot.kinematic_state import KinematicState
 from tgo.robot.robot import Robot
-from tgo.robot.urdf import build_chain
+from tgo.robot.pk_chain import build_chain
 
 __all__ = ["PkPathRobot"]
 

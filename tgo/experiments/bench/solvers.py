@@ -15,7 +15,8 @@ import statistics
 
 import torch
 
-from tgo.linalg.banded import BandedCholesky, BlockBandedCholesky
+from tgo.linalg.banded import BandedCholesky
+from tgo.linalg.block_banded import BlockBandedCholesky
 from tgo.linalg.band_storage import banded_to_dense, block_banded_to_dense
 from tgo.optim.metric import metric_band
 from tgo.experiments.bench.timing import sync, timeit

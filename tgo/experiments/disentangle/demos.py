@@ -93,7 +93,7 @@ def track_poses(
     error (m)."""
     import pytorch_kinematics as pk
 
-    from tgo.robot.urdf import build_chain
+    from tgo.robot.pk_chain import build_chain
 
     link = link or robot.end_effector_link
     serial = pk.SerialChain(build_chain(robot.urdf), link, "").to(dtype=torch.float64)
