@@ -69,7 +69,7 @@ def _rerun_command() -> list[str]:
 
 
 def _stop(proc: subprocess.Popen, grace: float = 10.0) -> None:
-    """End ``proc``, started in a session of its own, and whatever it started: SIGTERM to its
+    """End ``proc``, started as the leader of its own process group, and whatever it started: SIGTERM to its
     process group, SIGKILL after ``grace`` seconds; wait for it, then SIGKILL what is left of
     the group (a process group's id is not reused while any of its processes lives)."""
     def signal_group(sig: int) -> None:
