@@ -58,6 +58,12 @@ tgo:
 chomp:
   margin: 0.05           # m, CHOMP's constant margin
 
+timing:                  # the first problem's plans timed (TOPP-RA) into timed/<planner>/: CSV, NPZ (+ ROS bags)
+  enabled: false
+  rate: 100.0            # Hz, samples of the timed trajectory
+  velocity_scale: 1.0    # times the URDF's velocity limits
+  acceleration_scale: 1.0  # times the acceleration limits (default: 2 x the scaled velocity limit per s)
+
 hydra:
   job:
     chdir: false

@@ -56,3 +56,42 @@ def obstacle_on_mean(guide, phase: float, radius: float = 0.1) -> tgo.Scene:
     """A circle centred on the demo mean's EE path at ``phase`` in [0, 1]."""
     i = round(phase * (guide.mean_ee.shape[1] - 1))
     return tgo.Scene.spheres(guide.mean_ee[0, i][None], torch.tensor([radius], dtype=guide.mean_ee.dtype))
+
+
+def readme_plan():
+    """The README's ten-line planar example: (robot, scene, result)."""
+    robot = tgo.Robot.builtin("planar3")
+    demos = tgo.Demonstrations.load(tgo.data_path("planar_demos.npz")).align().smooth(3.0).resample(60)
+    guide = tgo.TrajectoryDistribution(robot, demos).condition()
+    scene = tgo.Scene.spheres(guide.mean_ee[0, 48][None], torch.tensor([0.1], dtype=torch.float64))
+    cfg = tgo.PlannerConfig(method="tgo", weights=tgo.Weights(smooth=1.0, obs=1000.0, demo=0.01, man=0.0))
+    return robot, scene, tgo.Planner(robot, cfg).plan(guide.mean_q, scene, guide)
+
+
+def check_written_timing(out, velocity, acceleration, tolerance: float = 0.01, active: float = 0.02) -> dict:
+    """Checks of a timed trajectory written into ``out`` (trajectory.csv, metrics.json), from the
+    CSV's positions alone: finite differences at its rate stay within ``velocity`` and
+    ``acceleration`` (D,) (+ ``tolerance``, relative), some limit is reached within ``active``
+    over part of the motion, and the duration is at least the lower bound the metrics report.
+    Returns the metrics' timing."""
+    import json
+
+    import numpy as np
+
+    header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
+    data = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
+    D = len(velocity)
+    assert header[0] == "time" and len(header) == 1 + 3 * D
+    t, q = data[:, 0], data[:, 1 : 1 + D]
+    dt = float(np.median(np.diff(t)))
+    assert np.allclose(np.diff(t), dt, rtol=0, atol=1e-9)
+    v = np.diff(q, axis=0) / dt
+    a = np.diff(q, 2, axis=0) / dt**2
+    v_frac, a_frac = np.abs(v) / velocity, np.abs(a) / acceleration
+    assert v_frac.max() <= 1 + tolerance, v_frac.max(0)
+    assert a_frac.max() <= 1 + tolerance, a_frac.max(0)
+    at_limit = (v_frac[1:] >= 1 - active) | (a_frac >= 1 - active)
+    assert at_limit.any(), (v_frac.max(0), a_frac.max(0))
+    timing = json.loads((out / "metrics.json").read_text())["timing"]
+    assert timing["duration_s"] == t[-1] and timing["duration_s"] >= timing["lower_bound_s"] > 0
+    return timing

@@ -78,7 +78,7 @@ def plan(argv, tmp: Path, name: str, capsys) -> tuple[int, np.ndarray, str]:
     err = capsys.readouterr().err
     assert code == cli.EXIT_OK, err
     with np.load(out / "trajectory.npz") as f:
-        return code, f["q"], err
+        return code, f["waypoints"], err
 
 
 def test_bags_of_each_kind_plan_as_the_same_demonstrations_in_csv(tmp_path, capsys):
@@ -97,7 +97,7 @@ def test_bags_of_each_kind_plan_as_the_same_demonstrations_in_csv(tmp_path, caps
         np.testing.assert_allclose(q_bag, q_csv, rtol=0, atol=1e-9, err_msg=kind)
         assert "1 demonstration(s) from '/joint_states' (header stamps), 2 message(s) without all" in err
         m = json.loads((tmp_path / f"out_{kind}" / "metrics.json").read_text())
-        assert m["duration_s"] == pytest.approx(np.mean([(clean_demo(k)[0][-1] - clean_demo(k)[0][0]) * 1e-9
+        assert np.mean(m["demonstrations"]["durations_s"]) == pytest.approx(np.mean([(clean_demo(k)[0][-1] - clean_demo(k)[0][0]) * 1e-9
                                                          for k in range(3)]), abs=1e-9)
 
 

@@ -74,15 +74,19 @@ def test_plan_writes_every_output(tmp_path, capsys):
                                 "--out", out], capsys)
     assert code == cli.EXIT_OK, stderr
     assert "collision-free" in stdout and "NOT" not in stdout
-    assert sorted(p.name for p in out.iterdir()) == sorted(cli.OUTPUT_FILES)
+    assert sorted(p.name for p in out.iterdir()) == sorted(cli.plan_output_files())
     with np.load(out / "trajectory.npz", allow_pickle=False) as f:
-        q, t = f["q"], f["time"]
+        q, t, qd, qdd, wp = f["q"], f["time"], f["qd"], f["qdd"], f["waypoints"]
         assert [str(n) for n in f["joint_names"]] == ["joint1", "joint2", "joint3"]
-    assert q.shape == (64, 3) and np.isfinite(q).all()
+        np.testing.assert_allclose(np.diff(f["time"]), 1 / float(f["rate"]), atol=1e-12)
+    assert wp.shape == (64, 3) and np.isfinite(wp).all() and q.shape[1] == 3
+    np.testing.assert_allclose(q[[0, -1]], wp[[0, -1]], atol=1e-12)
     assert t[0] == 0 and np.all(np.diff(t) > 0)
     csv = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
-    assert (out / "trajectory.csv").read_text().splitlines()[0] == "time,joint1,joint2,joint3"
-    np.testing.assert_allclose(csv, np.hstack([t[:, None], q]), rtol=1e-9, atol=1e-9)
+    names = ["joint1", "joint2", "joint3"]
+    assert (out / "trajectory.csv").read_text().splitlines()[0] == ",".join(
+        ["time", *names, *(f"{n}.velocity" for n in names), *(f"{n}.acceleration" for n in names)])
+    np.testing.assert_allclose(csv, np.hstack([t[:, None], q, qd, qdd]), rtol=0, atol=1e-15)
     m = json.loads((out / "metrics.json").read_text())
     assert m["collision_free"] is True and m["min_clearance_m"] > 0 and m["backed_off"] is False
     assert m["status"] == "converged" and m["converged"] is True and m["evaluations"] > m["iterations"] > 0
@@ -93,14 +97,22 @@ def test_plan_writes_every_output(tmp_path, capsys):
     import torch
 
     scene = tgo.Scene.spheres(torch.tensor([[1.1, 0.5]], dtype=torch.float64), torch.tensor([0.1], dtype=torch.float64))
-    free, clearance = tgo.collision_check(robot, scene, torch.as_tensor(q)[None])
+    free, clearance = tgo.collision_check(robot, scene, torch.as_tensor(wp)[None])
     assert bool(free[0]) and abs(float(clearance[0]) - m["min_clearance_m"]) < 1e-12
+    # and the timed samples, as written, against the timed check (on a grid at least as fine)
+    free, clearance = tgo.collision_check(robot, scene, torch.as_tensor(q)[None], resolution=1)
+    timed = m["timing"]["check"]
+    assert bool(free[0]) and timed["collision_free"] and timed["min_clearance_m"] <= float(clearance[0]) + 1e-12
     info = read_recording(out / "plan.rrd")
     for entity in ("world/demos/0", "world/distribution/covariance", "world/scene/sphere", "world/paths/tgo", "costs/tgo/total",
-                   "world/arm/tgo", "world/arm/tgo/links"):
+                   "world/arm/tgo", "world/arm/tgo/links", "world/timed/tgo", "timing/velocity/joint1",
+                   "timing/velocity/joint1_limit"):
         assert entity in info["entities"], entity
-    bp = read_blueprint(out / "plan.rrd")  # planar3: a 2-D scene, one plot of tgo's weighted terms
-    assert [v["kind"] for v in bp["views"]] == ["2D", "TimeSeries"] and bp["timeline"] == "iteration"
+    assert "time" in info["timelines"]
+    # planar3: a 2-D scene, one plot of tgo's weighted terms, the velocities against their limits, as fractions
+    bp = read_blueprint(out / "plan.rrd")
+    assert [v["kind"] for v in bp["views"]] == ["2D"] + ["TimeSeries"] * 3 and bp["timeline"] == "iteration"
+    assert bp["views"][2]["contents"][:2] == ["timing/velocity/joint1", "timing/velocity/joint1_limit"]
     weights = m["planner"]["weights"]
     assert bp["views"][1]["contents"] == ["costs/tgo/total"] + [f"costs/tgo/{k}" for k in weights if weights[k] > 0]
     assert "tgo plan (tgo, lm)" in stderr  # the progress bar
@@ -140,7 +152,7 @@ def test_plan_that_is_not_collision_free_exits_1(tmp_path, capsys):
     assert "NOT collision-free" in stdout
     m = json.loads((out / "metrics.json").read_text())
     assert m["collision_free"] is False and m["min_clearance_m"] < 0
-    assert sorted(p.name for p in out.iterdir()) == sorted(cli.OUTPUT_FILES)
+    assert sorted(p.name for p in out.iterdir()) == sorted(cli.plan_output_files())
     # and with iterations the planner gets around the ball: exit code 0
     code, stdout, stderr = run(["plan", *PLANAR, "--obstacles", ball, "--iterations", 100, "--out", out, "--quiet"], capsys)
     assert code == cli.EXIT_OK, stdout + stderr
@@ -155,12 +167,13 @@ def test_csv_demonstrations_plan_and_columns_by_name(tmp_path, capsys):
     outs = []
     for i, demos in enumerate(((a, b), (a, swapped))):
         out = tmp_path / f"run{i}"
-        code, _, stderr = run(["plan", "--robot", "planar3", "--demos", *demos, "--iterations", 10, "--out", out, "--quiet"], capsys)
+        code, _, stderr = run(["plan", "--robot", "planar3", "--demos", *demos, "--iterations", 10, "--duration", "demos",
+                               "--out", out, "--quiet"], capsys)
         assert code == cli.EXIT_OK, stderr
         with np.load(out / "trajectory.npz") as f:
-            outs.append(f["q"])
+            outs.append(f["waypoints"])
         m = json.loads((out / "metrics.json").read_text())
-        assert m["duration_s"] == pytest.approx(2.0)  # the CSVs span 2 s
+        assert m["duration_s"] == m["timing"]["duration_s"] >= 2.0  # --duration demos: at least the CSVs' 2 s
     np.testing.assert_array_equal(outs[0], outs[1])
 
 
@@ -226,8 +239,9 @@ def test_start_and_goal_overrides_are_the_plans_ends(tmp_path, capsys):
     code, _, stderr = run(["plan", *PLANAR, "--start", *start, "--goal", *goal, "--iterations", 5, "--out", out, "--quiet"], capsys)
     assert code == cli.EXIT_OK, stderr
     with np.load(out / "trajectory.npz") as f:
-        np.testing.assert_allclose(f["q"][0], start, atol=1e-12)
-        np.testing.assert_allclose(f["q"][-1], goal, atol=1e-12)
+        np.testing.assert_allclose(f["waypoints"][0], start, atol=1e-12)
+        np.testing.assert_allclose(f["waypoints"][-1], goal, atol=1e-12)
+        np.testing.assert_allclose(f["q"][[0, -1]], [start, goal], atol=1e-12)
 
 
 def test_user_urdf_with_config_file(tmp_path, capsys):
@@ -359,7 +373,7 @@ def test_multiple_seeds(tmp_path, capsys):
     assert m["cost_final"] == min(r["cost"] for r in ok)
     assert code == (cli.EXIT_OK if m["collision_free"] else cli.EXIT_COLLISION)
     with np.load(out / "trajectory.npz") as f:
-        q = torch.as_tensor(f["q"])[None]
+        q = torch.as_tensor(f["waypoints"])[None]
     scene = tgo.Scene.spheres(torch.tensor([[x, y]], dtype=torch.float64), torch.tensor([0.05], dtype=torch.float64))
     free, clearance = tgo.collision_check(robot, scene, q)
     assert bool(free[0]) == m["collision_free"] and float(clearance[0]) == pytest.approx(m["min_clearance_m"], abs=1e-12)
@@ -380,7 +394,7 @@ def test_device_flag(tmp_path, capsys):
     cpu = tmp_path / "cpu"
     assert run(["plan", *PLANAR, "--iterations", 10, "--out", cpu, "--quiet"], capsys)[0] == cli.EXIT_OK
     with np.load(out / "trajectory.npz") as a, np.load(cpu / "trajectory.npz") as b:
-        np.testing.assert_allclose(a["q"], b["q"], atol=1e-9)
+        np.testing.assert_allclose(a["waypoints"], b["waypoints"], atol=1e-9)
 
 
 @pytest.mark.slow

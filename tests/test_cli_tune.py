@@ -120,7 +120,7 @@ def test_tgo_plan_with_tuned_yaml_plans_with_exactly_the_tuned_values(tuned, tmp
                                     *map(repr, q[-1].tolist()), "--out", tmp_path / f"plan{i}", "--quiet"], capsys)
         assert code in (cli.EXIT_OK, cli.EXIT_COLLISION), stderr
         with np.load(tmp_path / f"plan{i}" / "trajectory.npz", allow_pickle=False) as f:
-            np.testing.assert_allclose(f["q"], plans[i], atol=1e-8)
+            np.testing.assert_allclose(f["waypoints"], plans[i], atol=1e-8)
         pm = json.loads((tmp_path / f"plan{i}" / "metrics.json").read_text())
         assert pm["planner"]["weights"] == {n: m["tuned"][n] for n in tgo.optim.planner_config.TERM_NAMES}
 
@@ -172,7 +172,7 @@ def test_contexts_condition_each_plan_on_its_demonstration(tmp_path, fast_config
                            *map(repr, demo[-1].tolist()), "--out", tmp_path / "plan", "--quiet"], capsys)
     assert code in (cli.EXIT_OK, cli.EXIT_COLLISION), stderr
     with np.load(tmp_path / "plan" / "trajectory.npz", allow_pickle=False) as f:
-        np.testing.assert_allclose(f["q"], plan, atol=1e-8)
+        np.testing.assert_allclose(f["waypoints"], plan, atol=1e-8)
     # an entry without its context, against a contextual guide
     bad = write_listing(tmp_path / "bad", rows=(0, 1))
     code, _, stderr = run(["tune", *argv, "--avoiding", bad, "--out", tmp_path / "bad_out"], capsys)

@@ -207,12 +207,19 @@ def test_bad_config_values_fail_clearly(override, error, message, cause, cause_m
 
 
 def test_random_benchmark_mode_runs_small(tmp_path):
-    cfg = composed(["panda_scene=random", "panda_scene.trials=2", "panda_scene.batch=1", "rerun=false", "figures=false", *TINY])
+    cfg = composed(["panda_scene=random", "panda_scene.trials=2", "panda_scene.batch=1", "rerun=false", "figures=false",
+                    "timing.enabled=true", *TINY])
     metrics = run(cfg, tmp_path, progress=False)
     assert (TASK_KEYS | PLANAR_KEYS) <= set(metrics)
     assert len(metrics["success"]) == 2 and metrics["layouts"] == ["mid", "end"]
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert {"success_rate", "success_rate_mid", "success_rate_end"} <= set(summary["tgo"]) and "chomp" in summary
+    # the first trial's plans, timed
+    assert set(metrics["timed"]) == {"tgo", "chomp"}
+    for m, timed in metrics["timed"].items():
+        assert (tmp_path / "timed" / m / "trajectory.csv").is_file()
+        assert timed["timing"]["duration_s"] >= timed["timing"]["lower_bound_s"] > 0
+        assert timed["check"]["within_velocity_limits"] and timed["check"]["within_acceleration_limits"]
 
 
 def test_script_end_to_end_writes_its_outputs(tmp_path):

@@ -15,6 +15,7 @@ from omegaconf.errors import ConfigAttributeError, ValidationError
 
 from tgo.experiments.config import register
 from tgo.experiments.planar import run
+from tgo.timing.export import read_timed_csv
 from tgo.viz.blueprint import read_blueprint
 from tgo.viz.recording import read_recording
 from config_errors import assert_composition_fails
@@ -134,6 +135,41 @@ def test_joblib_launcher_sweep(tmp_path):
     assert len(runs) == 2
     planners = {json.loads((r / "metrics.json").read_text())["planner"] for r in runs}
     assert planners == {"tgo", "chomp"}
+
+
+PLANAR3_VELOCITY = 2.0  # rad/s, every joint's <limit velocity> in planar3's URDF
+PLANAR3_ACCELERATION = 4.0  # rad/s², tgo.timing's default of 2 x the velocity limit per s
+
+
+def test_timed_plans_keep_the_limits_and_are_written_only_when_enabled(tmp_path):
+    on, off = tmp_path / "on", tmp_path / "off"
+    metrics = run(composed([*TINY, "timing.enabled=true", "timing.rate=1000"]), on, progress=False)
+    assert json.loads((on / "metrics.json").read_text())["timed"] == metrics["timed"]
+    assert set(metrics["timed"]) == {"tgo", "chomp"}
+    for m in ("tgo", "chomp"):
+        assert (on / "timed" / m / "trajectory.csv").is_file() and (on / "timed" / m / "trajectory.npz").is_file()
+        assert all((on / f).exists() for f in metrics["timed"][m]["files"])
+    t, q, _, _ = read_timed_csv(on / "timed" / "tgo" / "trajectory.csv", ["joint1", "joint2", "joint3"])
+    dt = np.diff(t)
+    assert np.allclose(dt, 1e-3)
+    velocity = np.diff(q, axis=0) / dt[:, None]
+    acceleration = np.diff(velocity, axis=0) / dt[1:, None]
+    assert np.abs(velocity).max() <= 1.01 * PLANAR3_VELOCITY
+    assert np.abs(acceleration).max() <= 1.01 * PLANAR3_ACCELERATION
+    timing = metrics["timed"]["tgo"]["timing"]
+    assert timing["rate_hz"] == 1000.0 and timing["duration_s"] >= timing["lower_bound_s"] > 0
+    assert metrics["timed"]["tgo"]["check"]["within_velocity_limits"]
+
+    default = run(composed(TINY), off, progress=False)
+    assert "timed" not in default and not (off / "timed").exists()
+
+
+@pytest.mark.parametrize("override, field", [("timing.rate=0", "rate"), ("timing.velocity_scale=-1", "velocity_scale"),
+                                             ("timing.acceleration_scale=inf", "acceleration_scale")])
+def test_bad_timing_values_are_refused_before_planning(tmp_path, override, field):
+    with pytest.raises(ValueError, match=rf"^timing: expected {field} > 0"):
+        run(composed([*TINY, "timing.enabled=true", override]), tmp_path, progress=False)
+    assert not (tmp_path / "metrics.json").exists()
 
 
 def test_every_planner_setting_is_reachable_from_the_hydra_blocks():

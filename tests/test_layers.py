@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1] / "tgo"
 
 # Bottom to top: a module may import from its own layer and the layers before it. The root package
 # ``tgo`` is the public facade above every layer; no module inside tgo imports it.
-LAYERS = ("core", "linalg", "robot", "scene", "demos", "optim", "tuning", "viz", "inputs", "cli", "experiments")
+LAYERS = ("core", "linalg", "robot", "scene", "demos", "optim", "timing", "tuning", "viz", "inputs", "cli", "experiments")
 
 MAX_MODULES_PER_FOLDER = 12
 MAX_LINES_PER_MODULE = 420  # about 400

@@ -156,8 +156,11 @@ def test_joint_without_limits_is_an_error_only_for_planning(tmp_path, capsys):
     demos = [np.stack([np.linspace(-0.5, 0.5, 30) + 0.05 * k, np.linspace(0.3, 1.2, 30)], 1) for k in range(3)]
     tgo.Demonstrations(demos).save(tmp_path / "demos.npz")
     out_dir = tmp_path / "run"
-    code = cli.main(["plan", "--quiet", "--robot", str(CORPUS / "urdf_nolimit.urdf"), "--joint-limit", "j1=-1,1.5",
-                     "--demos", str(tmp_path / "demos.npz"), "--iterations", "3", "--out", str(out_dir)])
+    argv = ["plan", "--quiet", "--robot", str(CORPUS / "urdf_nolimit.urdf"), "--joint-limit", "j1=-1,1.5",
+            "--demos", str(tmp_path / "demos.npz"), "--iterations", "3", "--out", str(out_dir)]
+    # without a <limit> tag the joint has no velocity limit either: timing needs one
+    assert cli.main(argv) == cli.EXIT_INPUT and "--max-velocity j1=V" in capsys.readouterr().err
+    code = cli.main([*argv, "--max-velocity", "j1=1.0"])
     assert code in (cli.EXIT_OK, cli.EXIT_COLLISION), capsys.readouterr().err
     assert json.loads((out_dir / "metrics.json").read_text())["robot"]["dof"] == 2
 

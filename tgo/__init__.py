@@ -26,6 +26,9 @@ from tgo.robot.robot import Robot
 from tgo.scene.scene import Scene
 from tgo.robot.spheres.fit import SphereFit, SphereFitConfig, fit_urdf
 from tgo.core.package_data import __version__, data_path
+from tgo.timing.limits import MotionLimits, motion_limits
+from tgo.timing.parameterize import TimedTrajectory, time_parameterize
+from tgo.timing.timed_check import TimedCheck, check_timed
 
 __all__ = [
     "BodySpheres",
@@ -36,6 +39,7 @@ __all__ = [
     "Demonstrations",
     "GradientSource",
     "IKResult",
+    "MotionLimits",
     "ManipulabilityCost",
     "Method",
     "MultiStartResult",
@@ -51,12 +55,17 @@ __all__ = [
     "SphereFitConfig",
     "Step",
     "TermEvaluation",
+    "TimedCheck",
+    "TimedTrajectory",
     "TrajectoryDistribution",
     "Weights",
+    "check_timed",
     "collision_check",
     "configuration_clearance",
     "data_path",
     "fit_urdf",
     "inverse_kinematics",
+    "motion_limits",
     "plan_multistart",
+    "time_parameterize",
 ]

@@ -8,13 +8,15 @@
 
 ``tgo plan`` reads and checks every input first (:mod:`tgo.inputs`), then aligns the
 demonstrations (DTW), resamples them to ``--waypoints``, fits the distribution and conditions it
-on ``--context``, plans from the conditional mean (or from ``--start``/``--goal``) and writes
-``trajectory.npz``, ``trajectory.csv`` (time-stamped), ``metrics.json`` and ``plan.rrd`` into
-``--out``. Outputs appear only when a plan was made: they are written to a staging folder first
+on ``--context``, plans from the conditional mean (or from ``--start``/``--goal``), times the plan
+within the velocity and acceleration limits (:mod:`tgo.timing`) and checks it again as timed, and
+writes ``trajectory.npz``, ``trajectory.csv`` (time, q, q̇, q̈ at ``--rate`` Hz), the ROS bags (with
+rosbags), ``metrics.json`` and ``plan.rrd`` into ``--out``. ``tgo time`` times a path of waypoints
+that any planner made. Outputs appear only when a plan was made: they are written to a staging folder first
 and moved into ``--out`` at the end.
 
-Exit codes: 0 the plan is collision-free and within the joint limits; 1 a plan was made but it
-is not collision-free (or not within the limits), and the output says so; 2 bad input (one
+Exit codes: 0 the plan is collision-free and within the joint limits, as planned and as timed; 1 a
+plan was made but it is not collision-free (or not within the limits), and the output says so; 2 bad input (one
 message, no traceback, no output files); 130 interrupted.
 """
 
@@ -26,15 +28,16 @@ from typing import Sequence
 from tgo.cli.arguments import build_parser
 from tgo.cli.codes import EXIT_COLLISION, EXIT_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_OK
 from tgo.cli.info import cmd_info
-from tgo.cli.outputs import OUTPUT_FILES
+from tgo.cli.outputs import OUTPUT_FILES, plan_output_files
 from tgo.cli.plan import cmd_plan
 from tgo.cli.settings import NORMALIZED_WEIGHTS, planner_config
 from tgo.cli.spheres import cmd_spheres
+from tgo.cli.timing import cmd_time
 from tgo.cli.tune import cmd_tune
 
-COMMANDS = {"plan": cmd_plan, "tune": cmd_tune, "spheres": cmd_spheres, "info": cmd_info}  # subcommand -> its function
+COMMANDS = {"plan": cmd_plan, "time": cmd_time, "tune": cmd_tune, "spheres": cmd_spheres, "info": cmd_info}  # subcommand -> its function
 
-__all__ = ["main", "build_parser", "COMMANDS", "planner_config", "NORMALIZED_WEIGHTS", "OUTPUT_FILES", "EXIT_OK", "EXIT_COLLISION",
+__all__ = ["main", "build_parser", "COMMANDS", "planner_config", "NORMALIZED_WEIGHTS", "OUTPUT_FILES", "plan_output_files", "EXIT_OK", "EXIT_COLLISION",
            "EXIT_INPUT"]
 
 

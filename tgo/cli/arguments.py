@@ -112,6 +112,33 @@ def _planner_group(p) -> "argparse._ArgumentGroup":
     return g
 
 
+def _duration(text: str) -> float | str:
+    if text.strip().lower() == "demos":
+        return "demos"
+    return _finite(text)
+
+
+def _timing_group(p, duration: bool = True) -> None:
+    from tgo.timing.limits import DEFAULT_ACCELERATION_PER_VELOCITY
+    from tgo.timing.parameterize import DEFAULT_RATE
+
+    g = p.add_argument_group("timing (time-optimal within the limits, TOPP-RA)")
+    g.add_argument("--max-velocity", action="append", default=[], metavar="LIMIT",
+                   help="velocity limits (rad/s, m/s), repeatable: JOINT=V for one joint, V for every joint, or SCALEx "
+                        "(e.g. 0.5x) a scale of the URDF's <limit velocity> (the default)")
+    g.add_argument("--max-acceleration", action="append", default=[], metavar="LIMIT",
+                   help="acceleration limits (rad/s², m/s²), as --max-velocity; default "
+                        f"{DEFAULT_ACCELERATION_PER_VELOCITY:g} x the velocity limit per s (URDFs carry none)")
+    g.add_argument("--limits", metavar="FILE",
+                   help="YAML of limits (velocity, velocity_scale, acceleration, acceleration_scale); the flags win")
+    g.add_argument("--rate", type=_finite, default=DEFAULT_RATE,
+                   help=f"samples per second of the written trajectory (default {DEFAULT_RATE:g})")
+    if duration:
+        g.add_argument("--duration", type=_duration, default=None, metavar="SECONDS|demos",
+                       help="at least this long: the time-optimal motion slowed uniformly to it ('demos': the "
+                            "demonstrations' mean duration; default: as fast as the limits allow)")
+
+
 def _output_group(p, what: str) -> None:
     g = p.add_argument_group("output")
     g.add_argument("--out", required=True, help=f"output folder (created; {what})")
@@ -145,9 +172,24 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--random-seed", type=int, default=1, help="seed of the perturbations' random numbers (default 1)")
     g.add_argument("--start", type=_finite, nargs="+", help="start configuration (default: the conditional mean's)")
     g.add_argument("--goal", type=_finite, nargs="+", help="goal configuration (default: the conditional mean's)")
-    g.add_argument("--duration", type=_finite, default=None,
-                   help="duration (s) for the CSV time stamps (default: the demonstrations' mean duration, else 1)")
+    _timing_group(p)
     _output_group(p, "existing files of the same names are replaced")
+
+    tm = sub.add_parser("time", help="time a joint path within the robot's limits, check it as timed, write it for controllers",
+                        description="Time a path of waypoints (a tgo plan trajectory.npz, or a CSV with a header of joint "
+                                    "names, an optional time column ignored) from rest to rest within the velocity and "
+                                    "acceleration limits, check the timed trajectory against the obstacles and the joint "
+                                    "limits, and write trajectory.csv, trajectory.npz, the ROS bags (with rosbags) and "
+                                    "metrics.json. Exit codes: 0 the timed trajectory is collision-free and within the "
+                                    "limits, 1 written but it is not, 2 bad input.")
+    tm.add_argument("path", help="waypoints: trajectory.npz (its 'waypoints', else 'q') or a CSV (time + joint columns)")
+    _robot_group(tm)
+    g = tm.add_argument_group("obstacles")
+    g.add_argument("--point-cloud", action="append", default=[], metavar="FILE", help="obstacle point cloud, repeatable")
+    g.add_argument("--obstacles", action="append", default=[], metavar="FILE", help="YAML file of obstacle primitives, repeatable")
+    _obstacle_flags(g)
+    _timing_group(tm)
+    _output_group(tm, "existing files of the same names are replaced")
 
     t = sub.add_parser("tune", help="tune the planner's weights and margins from obstacle-avoiding demonstrations",
                        description="Tune the planner's cost weights and margins by CMA-ES (eq. 31) so that its plans "

@@ -95,8 +95,14 @@ def _info_npz(path: Path, array: str | None = None) -> dict:
                 "metadata_keys": sorted(d.metadata)}
     if {"time", "q"} <= set(data):
         q, t = data["q"], data["time"]
-        out = {"file": str(path), "kind": "tgo plan trajectory", "waypoints": int(q.shape[0]), "dof": int(q.shape[1]),
+        wp = data.get("waypoints", q)
+        out = {"file": str(path), "kind": "tgo plan trajectory", "waypoints": int(wp.shape[0]), "dof": int(q.shape[1]),
                "duration_s": float(t[-1] - t[0])}
+        if "rate" in data:
+            out.update(samples=int(q.shape[0]), rate_hz=float(data["rate"]))
+        for key, name in (("qd", "velocity_limit"), ("qdd", "acceleration_limit")):
+            if key in data and name in data:
+                out[f"peak_{name.split('_')[0]}_fraction"] = float((np.abs(data[key]) / data[name]).max())
         if "joint_names" in data:
             out["joint_names"] = [str(n) for n in data["joint_names"]]
         if "collision_free" in data:
@@ -224,8 +230,9 @@ def _info_csv(path: Path) -> dict:
     if values.ndim != 2 or values.shape[1] != len(header):
         raise InputError(f"{path}: rows do not match the header's {len(header)} columns")
     t = values[:, [h.lower() for h in header].index("time" if "time" in [h.lower() for h in header] else "t")]
-    return {"file": str(path), "kind": "demonstration CSV", "columns": header, "samples": int(len(values)),
-            "time_span_s": [float(t[0]), float(t[-1])]}
+    timed = any(h.endswith((".velocity", ".acceleration")) for h in header)
+    return {"file": str(path), "kind": "timed trajectory CSV (tgo plan, tgo time)" if timed else "demonstration CSV",
+            "columns": header, "samples": int(len(values)), "time_span_s": [float(t[0]), float(t[-1])]}
 
 
 def _info_cloud(path: Path) -> dict:

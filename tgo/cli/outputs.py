@@ -1,9 +1,10 @@
-"""What ``tgo plan`` writes: ``metrics.json`` (with the per-seed report), ``trajectory.npz``,
-``trajectory.csv`` and ``plan.rrd``.
+"""What ``tgo plan`` writes: ``metrics.json`` (with the per-seed report and the timing),
+``trajectory.npz``, ``trajectory.csv`` and the ROS bags of the timed trajectory
+(:mod:`tgo.timing.export`), and ``plan.rrd``.
 
 Example::
 
-    write_outputs(folder, robot, demos, aligned, cond, obstacles, on_cpu(result), metrics, duration)
+    written = write_outputs(folder, robot, aligned, cond, obstacles, on_cpu(result), metrics, timed)
 """
 
 from __future__ import annotations
@@ -15,6 +16,13 @@ from pathlib import Path
 import numpy as np
 
 OUTPUT_FILES = ("trajectory.npz", "trajectory.csv", "metrics.json", "plan.rrd")
+
+
+def plan_output_files() -> tuple[str, ...]:
+    """What ``tgo plan`` writes: :data:`OUTPUT_FILES` and, where rosbags is installed, the two bags."""
+    from tgo.timing.ros_trajectory import BAG_NAMES, rosbags_available
+
+    return OUTPUT_FILES + (tuple(BAG_NAMES.values()) if rosbags_available() else ())
 
 
 def seed_report(ms, best: int, result=None) -> dict:
@@ -44,8 +52,10 @@ def on_cpu(result):
     return type(result)(**moved)
 
 
-def plan_metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings, plan_s, total_s, duration) -> dict:
+def plan_metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings, plan_s, total_s, timed, check) -> dict:
     import torch
+
+    from tgo.cli.timing import timing_metrics
 
     from tgo.optim.plan_quality import smoothness
 
@@ -70,11 +80,13 @@ def plan_metrics(args, robot, demos, context, obstacles, cfg, result, cond, warn
                                         zip(("first", "middle", "last"), torch.tensor_split(dev, 3))}},
         "plan_time_s": plan_s,
         "total_time_s": total_s,
-        "duration_s": duration,
+        "duration_s": timed.duration,
+        "timing": timing_metrics(timed, check),
         "robot": {"name": robot.name, "dof": robot.dof, "joint_names": robot.joint_names,
                   "end_effector": robot.end_effector_link, "body_spheres": robot.num_body_spheres},
         "demonstrations": {"count": demos.num_demos, "lengths": list(demos.lengths), "names": list(demos.names),
-                           "context_dim": demos.context_dim, "align": args.align},
+                           "context_dim": demos.context_dim, "align": args.align,
+                           "durations_s": demos.metadata.get("durations_s")},
         "context": None if context is None else context.tolist(),
         "obstacles": obstacles.count,
         "device": args.device,
@@ -86,19 +98,16 @@ def plan_metrics(args, robot, demos, context, obstacles, cfg, result, cond, warn
     }
 
 
-def write_outputs(folder: Path, robot, demos, aligned, cond, obstacles, result, metrics, duration) -> None:
+def write_outputs(folder: Path, robot, aligned, cond, obstacles, result, metrics, timed) -> list[str]:
+    """Write every output of a plan into ``folder``; returns the names written."""
+    from tgo.timing.export import write_timed
     from tgo.viz.drawing import COLORS
     from tgo.viz.recording import Recording
+    from tgo.viz.timed_recording import log_timed
 
-    q = result.trajectory[0].numpy()
-    N = q.shape[0]
-    t = np.linspace(0.0, duration, N)
-    ee = robot.end_effector(result.trajectory[0])[0].numpy()
-    np.savez(folder / "trajectory.npz", time=t, q=q, ee=ee, joint_names=np.array(robot.joint_names),
-             mean_q=cond.mean_q[0].numpy(), initial=result.initial[0].numpy(),
-             collision_free=np.array(bool(result.collision_free[0])))
-    header = "time," + ",".join(robot.joint_names)
-    np.savetxt(folder / "trajectory.csv", np.hstack([t[:, None], q]), delimiter=",", header=header, comments="", fmt="%.10g")
+    extra = {"mean_q": cond.mean_q[0].numpy(), "initial": result.initial[0].numpy(),
+             "collision_free": np.array(bool(result.collision_free[0]) and metrics["timing"]["check"]["collision_free"])}
+    written = write_timed(folder, robot, timed, extra)
     (folder / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     with Recording(folder / "plan.rrd", application_id="tgo_plan", recording_name=f"tgo plan ({robot.name})") as rec:
         demo_ee = robot.end_effector(aligned.as_tensor())[0]
@@ -110,3 +119,5 @@ def write_outputs(folder: Path, robot, demos, aligned, cond, obstacles, result, 
         rec.log_path("initial", robot.end_effector(result.initial[0])[0])
         name = metrics["planner"]["method"]
         rec.log_plan(name, robot, result, final_entity=f"world/paths/{name}")
+        log_timed(rec, name, robot, timed)
+    return [*written, "metrics.json", "plan.rrd"]

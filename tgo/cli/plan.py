@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from tgo.cli.codes import EXIT_COLLISION, EXIT_OK
-from tgo.cli.outputs import OUTPUT_FILES, on_cpu, plan_metrics, seed_report, write_outputs
+from tgo.cli.outputs import on_cpu, plan_metrics, seed_report, write_outputs
+from tgo.cli.timing import check_timing_args, limits_from_args, min_duration, move_outputs, time_and_check, timing_line
 from tgo.cli.settings import output_folder, robot_from_args, planner_config, set_threads, torch_device
 
 
@@ -63,8 +64,7 @@ def cmd_plan(args) -> int:
         raise InputError(f"--seed-scale: expected >= 0 rad, got {args.seed_scale}")
     if args.smooth < 0:
         raise InputError(f"--smooth: expected >= 0 samples, got {args.smooth}")
-    if args.duration is not None and args.duration <= 0:
-        raise InputError(f"--duration: expected a positive number of seconds, got {args.duration}")
+    check_timing_args(args)
     device = torch_device(args.device)
     set_threads(args.threads)
     out = output_folder(args.out)
@@ -73,6 +73,7 @@ def cmd_plan(args) -> int:
     robot = robot_from_args(args)
     _log(args, f"robot '{robot.name}': {robot.dof} joints, {robot.num_body_spheres} body spheres, end effector "
                f"'{robot.end_effector_link}'")
+    limits = limits_from_args(args, robot)
     trim = inputs.DEFAULT_TRIM_STILL if args.trim_still is None else args.trim_still
     demos = inputs.load_demonstrations(args.demos, robot, args.topic, args.split_gap, trim)
     if "read_as" in demos.metadata:
@@ -151,34 +152,42 @@ def cmd_plan(args) -> int:
     plan_s = time.perf_counter() - t_plan
     result = on_cpu(result)
 
+    # ---------------------------------------------------------------- timed, and checked again as timed
+    if args.duration == "demos" and min_duration(args, demos) is None:
+        warnings.append("--duration demos: the demonstrations carry no time stamps; timed as fast as the limits allow")
+        print(f"tgo plan: warning: {warnings[-1]}", file=sys.stderr)
+    timed, check = time_and_check(robot, result.trajectory[0].numpy(), obstacles.scene, limits, args.rate,
+                                  min_duration(args, demos))
+
     # ---------------------------------------------------------------- outputs (staged, then moved)
-    duration = args.duration
-    if duration is None:
-        stamps = demos.metadata.get("durations_s")
-        duration = float(np.mean(stamps)) if isinstance(stamps, list) and stamps else 1.0
     if args.seeds == 1:
         seeds = seed_report(None, 0, result)
-    metrics = plan_metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings, plan_s, time.perf_counter() - t0, duration)
+    metrics = plan_metrics(args, robot, demos, context, obstacles, cfg, result, cond, warnings, plan_s,
+                           time.perf_counter() - t0, timed, check)
     metrics["seeds"].update(seeds)
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        write_outputs(stage, robot, demos, aligned, cond, obstacles, result, metrics, duration)
-        out.mkdir(exist_ok=True)
-        for name in OUTPUT_FILES:
-            (stage / name).replace(out / name)
+        written = write_outputs(stage, robot, aligned, cond, obstacles, result, metrics, timed)
+        move_outputs(stage, out, written)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 
-    ok = bool(result.collision_free[0]) and bool(result.within_limits[0])
-    status = "collision-free" if ok else ("NOT collision-free" if not bool(result.collision_free[0]) else "outside the joint limits")
+    waypoints_ok = bool(result.collision_free[0]) and bool(result.within_limits[0])
+    ok = waypoints_ok and check.ok
+    status = ("collision-free" if ok else "NOT collision-free" if not bool(result.collision_free[0])
+              else "outside the joint limits" if not bool(result.within_limits[0]) else "NOT collision-free as timed"
+              if not check.collision_free else "outside the limits as timed")
     clearance = metrics["min_clearance_m"]
     gap = "no obstacles" if clearance is None else f"min clearance {clearance * 1000:.1f} mm"
     ended = result.status_names[0]
     how = {"converged": "converged in", "stalled": "stalled after", "max_iterations": "stopped at the cap of",
            "backed_off": "backed off after"}[ended]
     print(f"tgo plan: {status}: {gap}, {how} {int(result.iterations[0])} iterations ({int(result.evaluations[0])} "
-          f"evaluations), {plan_s:.2f} s; wrote {', '.join(OUTPUT_FILES)} to {out}")
+          f"evaluations), {plan_s:.2f} s; {timing_line(timed, check)}; wrote {', '.join(written)} to {out}")
+    if waypoints_ok:  # the waypoints passed: what the timed trajectory between them met
+        for problem in check.problems():
+            print(f"tgo plan: {problem}, where the waypoints' check passes")
     if args.seeds > 1:
         rows = "; ".join(f"{r['seed']}: {r['status']}, cost {r['cost']:.6g}, "
                          f"{'collision-free' if r['collision_free'] else 'in collision'}"

@@ -38,7 +38,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["BAG_SUFFIXES", "JOINT_STATE", "BagSegment", "bag_info", "is_bag", "read_demonstrations",
+__all__ = ["BAG_SUFFIXES", "JOINT_STATE", "BagSegment", "bag_info", "is_bag", "read_demonstrations", "rosbags_api",
            "write_joint_states"]
 
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
@@ -64,7 +64,8 @@ def is_bag(path: str | Path) -> bool:
     return p.suffix.lower() in BAG_SUFFIXES or (p.is_dir() and (p / "metadata.yaml").is_file())
 
 
-def _rosbags():
+def rosbags_api():
+    """rosbags' ``AnyReader``, ``Stores`` and ``get_typestore``, or ValueError saying how to install it."""
     try:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
@@ -74,7 +75,7 @@ def _rosbags():
 
 
 def _reader(path: Path):
-    AnyReader, Stores, get_typestore = _rosbags()
+    AnyReader, Stores, get_typestore = rosbags_api()
     if not path.exists():
         raise ValueError(f"bag: file not found: {path}")
     store = Stores.ROS1_NOETIC if path.suffix.lower() == ".bag" else Stores.ROS2_HUMBLE
@@ -253,7 +254,7 @@ def write_joint_states(
     ROS 2 bag folder with ``storage`` ``"db3"`` or ``"mcap"`` (the storage file is
     ``<folder>/<folder name>.db3|.mcap``). ``positions`` is (K, J); ``names`` J names, or K lists of
     names (one per message); ``record_ns`` the record times (default: the stamps). Returns the path."""
-    AnyReader, Stores, get_typestore = _rosbags()
+    AnyReader, Stores, get_typestore = rosbags_api()
     from rosbags.rosbag1 import Writer as Writer1
     from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
 

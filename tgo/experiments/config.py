@@ -3,12 +3,14 @@
 They are registered in Hydra's ConfigStore by :func:`register`, so a bad value or an unknown
 key fails with Hydra's own message. The planner blocks ``optimizer`` and ``tgo`` are built from
 :class:`tgo.PlannerConfig`'s own fields (:func:`planner_schema`): the same names, defaults and
-checks. Lengths are in metres.
+checks; the ``timing`` block is checked by :func:`timing_config`, which the experiments call
+before they plan. Lengths are in metres.
 
 Example::
 
     cfg = compose(PlanarConfig, "planar", overrides={"optimizer.iterations": 50})
     planner_config(cfg, "tgo").iterations        # 50
+    timing_config(cfg).rate                      # 100.0 (Hz)
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import enum
 from pathlib import Path
 from typing import Optional
 
-from tgo.core.checked_fields import check_fields, field_type
+from tgo.core.checked_fields import check_fields, field_type, flag, number
 from tgo.optim.planner_config import (CostScale, GradientSource, Method, PlannerConfig, Spread, Step, Weights,
                                       check_combinations)
 
@@ -39,11 +41,13 @@ __all__ = [
     "OptimizerConfig",
     "TgoParams",
     "ChompParams",
+    "TimingConfig",
     "ExperimentConfig",
     "PlanarConfig",
     "HumanConfig",
     "register",
     "planner_config",
+    "timing_config",
     "compose",
     "CONF_DIR",
 ]
@@ -151,9 +155,24 @@ class ChompParams:
 
 
 @dataclasses.dataclass
+class TimingConfig:
+    """Timed plans (:mod:`tgo.timing`): with ``enabled``, every planner's plan of the first problem
+    timed by TOPP-RA within the robot's limits (URDF velocities, default accelerations), each
+    scaled by its ``*_scale``, sampled at ``rate`` Hz and written into ``timed/<planner>/``."""
+
+    enabled: bool = flag(False)
+    rate: float = number(100.0, gt=0)  # Hz
+    velocity_scale: float = number(1.0, gt=0)
+    acceleration_scale: float = number(1.0, gt=0)
+
+    def __post_init__(self):
+        check_fields(self, "timing")
+
+
+@dataclasses.dataclass
 class ExperimentConfig:
     """What every experiment's config holds: seed, device, dtype and torch threads, the planner
-    blocks that :func:`planner_config` reads, and the outputs to make."""
+    blocks that :func:`planner_config` reads, and the outputs to make (``timing``: the timed plans)."""
 
     seed: int = 1
     device: str = "cpu"
@@ -164,6 +183,7 @@ class ExperimentConfig:
     optimizer: OptimizerConfig = dataclasses.field(default_factory=OptimizerConfig)
     tgo: TgoParams = dataclasses.field(default_factory=TgoParams)
     chomp: ChompParams = dataclasses.field(default_factory=ChompParams)
+    timing: TimingConfig = dataclasses.field(default_factory=TimingConfig)
     compare: bool = True  # also run the other planner on the same scene(s), for figures and ratios
     rerun: bool = True
     figures: bool = True
@@ -257,3 +277,9 @@ def planner_config(cfg, method: str) -> PlannerConfig:
         **_plain(cfg.optimizer),
         **_plain(cfg.tgo),
     )
+
+
+def timing_config(cfg) -> TimingConfig:
+    """The checked ``timing`` block of an experiment config (DictConfig or dataclass): ValueError
+    naming the field for a value that is not allowed (a rate or scale that is not positive and finite)."""
+    return TimingConfig(**_plain(cfg.timing))

@@ -2,8 +2,9 @@
 
 :func:`run` plans with one planner (and, with ``compare``, the other one from the same initial
 trajectory, the demo mean) on the configured scene(s) and writes into ``out``:
-``metrics.json``, ``trajectory.npz``, ``run.rrd``, PNG figures and, for ``scene=random``,
-``summary.json``. The steps it shares with the other experiments live in
+``metrics.json``, ``trajectory.npz``, ``run.rrd``, PNG figures, for ``scene=random``
+``summary.json`` and, with ``timing.enabled``, the first problem's timed plans in
+``timed/<planner>/``. The steps it shares with the other experiments live in
 :mod:`tgo.experiments.runner`, its metrics in :mod:`tgo.experiments.metrics`.
 
 Example::
@@ -31,7 +32,7 @@ from tgo.optim.planner import Planner
 from tgo.robot.robot import Robot
 from tgo.scene.scene import Scene
 from tgo.experiments import runner
-from tgo.experiments.config import planner_config
+from tgo.experiments.config import planner_config, timing_config
 from tgo.experiments.metrics import plan_metrics, planar_summary, progress_line
 from tgo.experiments.runner import OTHER, ee_path, enum_value, to_numpy
 
@@ -112,6 +113,7 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
     """Run the planar experiment described by ``cfg`` and write its outputs into ``out``."""
     t_start = time.perf_counter()
     out, dtype, device = runner.prepare_run(cfg, out)
+    timing = timing_config(cfg)
     robot = Robot.builtin(cfg.robot.name)
     demos, dist, guide, scene, scene_info, init = build_problems(cfg, robot, dtype, device)
     B = scene.batch_size
@@ -136,6 +138,8 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
         runner.record_summary(out, out_metrics, _batch_summary(metrics), metrics, main)
 
     runner.write_trajectories(out / "trajectory.npz", robot, results, main)
+    if timing.enabled:
+        out_metrics["timed"] = runner.write_timed_plans(out, robot, results, scene, timing)
     if cfg.figures:
         _write_figures(out, robot, demos, guide, scene, results, metrics, kind)
     if cfg.rerun:

@@ -1,6 +1,6 @@
 """The steps every experiment run shares: set-up, planning each compared method with its timing,
-and the writers of ``metrics.json``, ``summary.json``, ``trajectory.npz``, the deviation and cost
-figures and the Rerun recording.
+and the writers of ``metrics.json``, ``summary.json``, ``trajectory.npz``, the timed plans
+(``timed/<method>/``), the deviation and cost figures and the Rerun recording.
 
 :mod:`tgo.experiments.planar`, :mod:`tgo.experiments.disentangle.experiment` and :mod:`tgo.experiments.human`
 build their problems and their own metrics, and run them through these functions.
@@ -8,12 +8,17 @@ build their problems and their own metrics, and run them through these functions
 Example::
 
     import time
-    from tgo.experiments.runner import compared_methods, finish, plan_each, prepare_run
+    from tgo.experiments.config import timing_config
+    from tgo.experiments.runner import compared_methods, finish, plan_each, prepare_run, write_timed_plans
     t_start = time.perf_counter()
     out, dtype, device = prepare_run(cfg, "out")
+    timing = timing_config(cfg)                                 # checked before any planning
     main, methods = compared_methods(cfg)                       # e.g. ("tgo", ["tgo", "chomp"])
     results, metrics = plan_each(methods, plan, measure)        # plan(m) -> PlanResult
-    finish(out, {"planner": main, **metrics[main]}, t_start)   # metrics.json
+    out_metrics = {"planner": main, **metrics[main]}
+    if timing.enabled:                                          # timed/<method>/trajectory.csv, ...
+        out_metrics["timed"] = write_timed_plans(out, robot, results, scene, timing)
+    finish(out, out_metrics, t_start)                           # metrics.json
 """
 
 from __future__ import annotations
@@ -31,6 +36,11 @@ from torch import Tensor
 from tgo.viz import figures
 from tgo.optim.plan_result import PlanResult
 from tgo.robot.robot import Robot
+from tgo.scene.scene import Scene
+from tgo.timing.export import write_timed
+from tgo.timing.limits import motion_limits
+from tgo.timing.parameterize import time_parameterize
+from tgo.timing.timed_check import check_timed
 
 __all__ = [
     "OTHER",
@@ -45,6 +55,7 @@ __all__ = [
     "to_numpy",
     "ee_path",
     "write_trajectories",
+    "write_timed_plans",
     "write_profile_figures",
     "write_recording",
     "hydra_run",
@@ -146,6 +157,25 @@ def write_trajectories(path: Path, robot: Robot, results: dict, main: str, extra
             arrays[f"{prefix}cost_{term}"] = to_numpy(h)
         arrays[f"{prefix}iterations"] = to_numpy(res.iterations)
     np.savez(path, **arrays)
+
+
+def write_timed_plans(out: Path, robot: Robot, results: dict, scene: Scene, timing) -> dict:
+    """Every planner's plan of the first problem, timed within ``robot``'s limits as ``timing`` (a
+    :class:`~tgo.experiments.config.TimingConfig`) scales them, checked against that problem's
+    scene (``scene`` may be a batch) and written into ``out/timed/<planner>/`` (CSV, NPZ and,
+    where rosbags is installed, the ROS bags). Returns per planner ``{"timing", "check", "files"}``
+    (file paths relative to ``out``) for ``metrics.json``."""
+    limits = motion_limits(robot, velocity_scale=timing.velocity_scale, acceleration_scale=timing.acceleration_scale)
+    first = scene if scene.batch_size == 1 else scene.take(torch.tensor([0]))
+    timed_plans = {}
+    for m, res in results.items():
+        timed = time_parameterize(res, robot, limits, rate=float(timing.rate), row=0)
+        folder = out / "timed" / m
+        folder.mkdir(parents=True, exist_ok=True)
+        files = write_timed(folder, robot, timed)
+        timed_plans[m] = {"timing": timed.summary(), "check": check_timed(robot, first, timed).summary(),
+                          "files": [f"timed/{m}/{name}" for name in files]}
+    return timed_plans
 
 
 def write_profile_figures(out: Path, kind: str, results: dict, metrics: dict, sigma: np.ndarray, title: str, b: int = 0) -> None:

@@ -31,6 +31,7 @@ from tgo.inputs.demonstrations import (
     plain_npz_demonstrations,
 )
 from tgo.inputs.files import InputError, read_yaml
+from tgo.inputs.motion import load_motion_limits
 from tgo.inputs.obstacles import UNITS, ObstacleSet, check_obstacle_units, collisions, load_obstacles, millimetre_warning
 from tgo.inputs.robots import check_joint_limits, load_robot, require_joint_limits
 
@@ -54,4 +55,5 @@ __all__ = [
     "read_yaml",
     "AvoidingDemonstration",
     "load_avoiding",
+    "load_motion_limits",
 ]

@@ -5,6 +5,8 @@ Demonstration CSV files (one per demonstration) have a header row. One column is
 count); columns named ``context``, ``context_*`` or ``ctx_*`` hold the demonstration's context
 (constant over the rows); the remaining columns are the joints, either named exactly as the
 robot's joints (any order) or, with other names, exactly ``dof`` of them in the robot's order.
+Columns ``<joint>.velocity`` and ``<joint>.acceleration`` of the robot's joints are ignored, so the
+``trajectory.csv`` that ``tgo plan`` writes reads back as a demonstration.
 
 Example::
 
@@ -102,7 +104,10 @@ def read_demo_csv(path: Path, robot: Robot) -> tuple[np.ndarray, np.ndarray | No
     if len(tcols) != 1:
         input_error(f"demonstration CSV: {path}: expected one time column named 'time' or 't', got columns {header}")
     ccols = [k for k, h in enumerate(header) if _CONTEXT_COLUMN.match(h)]
-    jcols = [k for k in range(len(header)) if k not in tcols and k not in ccols]
+    # the derivative columns of a timed trajectory (tgo.timing.export): a written plan reads back as a demonstration
+    dcols = [k for k, h in enumerate(header) if h.rpartition(".")[2] in ("velocity", "acceleration")
+             and h.rpartition(".")[0] in robot.joint_names]
+    jcols = [k for k in range(len(header)) if k not in tcols and k not in ccols and k not in dcols]
     names = [header[k] for k in jcols]
     if set(names) == set(robot.joint_names) and len(names) == robot.dof:
         jcols = [jcols[names.index(n)] for n in robot.joint_names]

@@ -37,7 +37,7 @@ from tgo.robot.kinematic_layout import KinematicLayout
 from tgo.robot.kinematic_state import KinematicState
 from tgo.robot.kinematic_tree import KinematicTree
 from tgo.robot.pk_chain import build_chain
-from tgo.robot.urdf import fix_joints, joint_limits, planning_urdf, set_joint_limits
+from tgo.robot.urdf import fix_joints, joint_limits, joint_velocity_limits, planning_urdf, set_joint_limits
 from tgo.robot.spheres.fit import fit_request, fit_urdf, split_options
 
 __all__ = ["Robot"]
@@ -107,6 +107,8 @@ class Robot:
         low, high, self.unlimited_joints = joint_limits(urdf, self.joint_names)
         self.lower = torch.tensor(low, dtype=torch.float64)  # (D,) NaN where the URDF gives no limit
         self.upper = torch.tensor(high, dtype=torch.float64)
+        # (D,) rad/s or m/s from <limit velocity>, NaN where the URDF gives none (tgo.timing.motion_limits)
+        self.max_velocity = torch.tensor(joint_velocity_limits(urdf, self.joint_names), dtype=torch.float64)
         self.body_radii = torch.as_tensor(body.radii, dtype=torch.float64)
 
         point_links = [end_effector, *body.links]

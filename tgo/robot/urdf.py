@@ -5,7 +5,7 @@ tgo reads a URDF (text or bytes, any XML encoding declaration) here:
 * :func:`planning_urdf`, :func:`fix_joints`, :func:`set_joint_limits` edit the text that a
   :class:`tgo.Robot` is built from (what planning reads, frozen joints, joint limits);
 * :func:`parse_urdf_joints` (float64 joints, for :class:`tgo.robot.kinematic_tree.KinematicTree`),
-  :func:`joint_limits`, :func:`collision_shapes`, :func:`static_links` and :func:`urdf_outline`
+  :func:`joint_limits`, :func:`joint_velocity_limits`, :func:`collision_shapes`, :func:`static_links` and :func:`urdf_outline`
   (the structure the input checks of :func:`tgo.inputs.load_robot` look at) read it;
 * pytorch-kinematics' chain of it, whose frame and joint orders tgo follows, is built by
   :func:`tgo.robot.pk_chain.build_chain`.
@@ -18,6 +18,7 @@ Example::
     text, notes = urdf.planning_urdf(text)
     joints, link_origins = urdf.parse_urdf_joints(text)   # {child link: JointSpec}, {link: (4, 4)}
     urdf.joint_limits(text, ["panda_joint1"])              # ([-2.8973], [2.8973], [])
+    urdf.joint_velocity_limits(text, ["panda_joint1"])     # [2.175] (rad/s)
     [s.kind for s in urdf.collision_shapes(text)][:3]      # ['cylinder', 'sphere', 'sphere']
 """
 
@@ -42,6 +43,7 @@ __all__ = [
     "collision_shapes",
     "planning_urdf",
     "joint_limits",
+    "joint_velocity_limits",
     "set_joint_limits",
     "fix_joints",
     "static_links",
@@ -274,6 +276,23 @@ def joint_limits(urdf: str, joints: Sequence[str]) -> tuple[list[float], list[fl
             raise ValueError(f"robot: joint '{name}': expected limits with lower <= upper, got [{lo}, {hi}]")
         low.append(lo), high.append(hi)
     return low, high, missing
+
+
+def joint_velocity_limits(urdf: str, joints: Sequence[str]) -> list[float]:
+    """The ``<limit velocity=...>`` of ``joints`` (rad/s or m/s), NaN where the tag or the attribute is
+    missing or not positive (the URDF specification requires it, but zero stands in for "unknown" in
+    many files, and in the tag that :func:`set_joint_limits` adds)."""
+    by_name = {j.get("name"): j for j in parse_urdf(urdf).findall("joint")}
+    out = []
+    for name in joints:
+        lim = by_name[name].find("limit")
+        text = None if lim is None else lim.get("velocity")
+        try:
+            v = math.nan if text is None else float(text)
+        except ValueError:
+            raise ValueError(f"robot: joint '{name}': <limit velocity> is not a number: {text!r}") from None
+        out.append(v if math.isfinite(v) and v > 0 else math.nan)
+    return out
 
 
 def set_joint_limits(urdf: str | bytes, limits: Mapping[str, Sequence[float]]) -> str:

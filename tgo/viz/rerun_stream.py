@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from pathlib import Path
 from types import TracebackType
+from typing import Mapping, Sequence
 
 import numpy as np
 import rerun as rr
@@ -81,6 +82,7 @@ class TaskSpaceStream:
         self._lo: np.ndarray | None = None  # (P,) bounds of the world data
         self._hi: np.ndarray | None = None
         self._plots: dict[str, list[str]] = {}  # plot title -> cost entities
+        self._notes: list[str] = []  # what further timelines show, for the scene view's title
         self._last_iteration: int | None = None
         self._plans_per_iteration = False
         self._waypoints = False
@@ -216,8 +218,17 @@ class TaskSpaceStream:
             notes.append("timeline iteration: the cost curves")
         if self._waypoints:
             notes.append("timeline waypoint: the arm along the final plan")
+        notes += self._notes
         timeline = "iteration" if self._last_iteration is not None else "waypoint" if self._waypoints else None
         return make_blueprint(scene_view(self.dims, self._lo, self._hi, notes), self._plots, timeline)
+
+    def add_plots(self, plots: Mapping[str, Sequence[str]], note: str | None = None) -> None:
+        """Add time-series plots (title -> entities) to :meth:`blueprint`, and a ``note`` on what a
+        timeline shows to the scene view's title."""
+        for title, entities in plots.items():
+            self._plots.setdefault(title, []).extend(entities)
+        if note is not None and note not in self._notes:
+            self._notes.append(note)
 
     def send_blueprint(self, blueprint: rrb.BlueprintLike | None = None) -> None:
         """Send ``blueprint`` (default :meth:`blueprint`) as the recording's active and default one."""

@@ -18,7 +18,8 @@ The experiment is spread over these modules:
 * this module: the demonstration distribution conditioned on the can (:func:`fit_model`), the
   problems (:func:`build_problems`) and :func:`run`, the Hydra experiment behind
   ``scripts/disentangle.py`` (tgo and CHOMP from the same initial trajectory; metrics.json,
-  trajectory.npz, run.rrd, a Fig. 8-like figure), on the shared steps of :mod:`~tgo.experiments.runner`.
+  trajectory.npz, run.rrd, a Fig. 8-like figure and, with ``timing.enabled``, the first problem's
+  timed plans in ``timed/<planner>/``), on the shared steps of :mod:`~tgo.experiments.runner`.
 
 Example::
 
@@ -45,7 +46,7 @@ from tgo.optim.planner import Planner
 from tgo.robot.robot import Robot
 from tgo.scene.scene import Scene
 from tgo.experiments import runner
-from tgo.experiments.config import planner_config
+from tgo.experiments.config import planner_config, timing_config
 from tgo.experiments.disentangle.demos import DemonstrationModel, load_demos
 from tgo.experiments.disentangle.scenes import SceneData, random_scenes, shipped_scene
 from tgo.experiments.disentangle.task import task_metrics, task_summary
@@ -147,6 +148,7 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
     DictConfig) and write metrics.json, trajectory.npz, run.rrd and figures into ``out``."""
     t_start = time.perf_counter()
     out, dtype, device = runner.prepare_run(cfg, out)
+    timing = timing_config(cfg)
     robot = Robot.builtin("panda", finger_opening=cfg.finger_opening)
     model, contexts, scenes, init = build_problems(cfg, robot, dtype, device)
     kind = enum_value(cfg.panda_scene.kind)
@@ -168,6 +170,8 @@ def run(cfg, out: Path, progress: bool = True) -> dict:
     extra = {"loop_phase": np.asarray(model.loop), "contexts": np.asarray(contexts), "mean_ee": to_numpy(model.cond.mean_ee),
              "var_max_ee": to_numpy(model.cond.var_max_ee)}
     runner.write_trajectories(out / "trajectory.npz", robot, results, main, extra)
+    if timing.enabled:
+        out_metrics["timed"] = runner.write_timed_plans(out, robot, results, scenes[0].scene, timing)
     if cfg.figures:
         _write_figures(out, robot, model, scenes[0], results, metrics, kind, contexts[0])
     if cfg.rerun:
