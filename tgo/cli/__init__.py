@@ -31,11 +31,11 @@ from tgo.cli.info import cmd_info
 from tgo.cli.outputs import OUTPUT_FILES, plan_output_files
 from tgo.cli.plan import cmd_plan
 from tgo.cli.settings import NORMALIZED_WEIGHTS, planner_config
-from tgo.cli.spheres import cmd_spheres
+from tgo.cli.spheres import cmd_cache, cmd_spheres
 from tgo.cli.timing import cmd_time
 from tgo.cli.tune import cmd_tune
 
-COMMANDS = {"plan": cmd_plan, "time": cmd_time, "tune": cmd_tune, "spheres": cmd_spheres, "info": cmd_info}  # subcommand -> its function
+COMMANDS = {"plan": cmd_plan, "time": cmd_time, "tune": cmd_tune, "spheres": cmd_spheres, "cache": cmd_cache, "info": cmd_info}  # subcommand -> its function
 
 __all__ = ["main", "build_parser", "COMMANDS", "planner_config", "NORMALIZED_WEIGHTS", "OUTPUT_FILES", "plan_output_files", "EXIT_OK", "EXIT_COLLISION",
            "EXIT_INPUT"]

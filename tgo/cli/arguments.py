@@ -243,6 +243,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true", help="print the fit's figures as JSON")
     sp.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
 
+    c = sub.add_parser("cache", help="the fitted body spheres kept on disk: where, how many; --clear removes them",
+                       description="Fitted body spheres are kept per URDF content, mesh content and fit settings in "
+                                   "$TGO_CACHE_DIR/spheres (else $XDG_CACHE_HOME/tgo/spheres, else ~/.cache/tgo/spheres), "
+                                   "so the same robot is fitted once.")
+    c.add_argument("--clear", action="store_true", help="remove every cached fit")
+    c.add_argument("--json", action="store_true", help="print the summary as JSON")
+    c.add_argument("--debug", action="store_true", help="show the traceback of unexpected errors")
+
     q = sub.add_parser("info", help="summarize a demonstrations, bag, scene, trajectory, URDF or .rrd file")
     q.add_argument("file", help="a .npz, .csv, .yaml, point cloud, .urdf, .rrd file or a ROS bag")
     q.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -273,6 +281,10 @@ def _sphere_arguments(group) -> None:
     group.add_argument("--sphere-budget", type=_positive_int, metavar="N",
                        help=f"URDF: at most N body spheres fitted to the collision meshes, shared among the links "
                             f"(default {DEFAULT_SPHERE_BUDGET})")
+    group.add_argument("--no-sphere-cache", action="store_true",
+                       help="URDF: fit the body spheres again instead of reading the fit kept on disk for the same URDF, "
+                            "meshes and settings (the cache: $TGO_CACHE_DIR/spheres, else ~/.cache/tgo/spheres; "
+                            "tgo cache --clear empties it)")
     group.add_argument("--sphere-fit", choices=("auto", "all", "none"), default=None,
                        help="URDF: links that get fitted spheres: auto (default: links with a mesh or box), all "
                             "(primitives too), none (meshes voxelized, boxes gridded)")

@@ -121,6 +121,7 @@ def robot_from_args(args):
     from tgo.cli.arguments import sphere_options
 
     robot = inputs.load_robot(args.robot, args.ee_link, args.body_spheres, dict(args.fixed_joint) or None, args.task_axes,
-                              args.package_path, dict(args.joint_limit) or None, sphere_options(args))
+                              args.package_path, dict(args.joint_limit) or None, sphere_options(args),
+                              sphere_cache=not args.no_sphere_cache)
     inputs.require_joint_limits(robot)
     return robot

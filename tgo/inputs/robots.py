@@ -52,6 +52,7 @@ def load_robot(
     package_dirs: Sequence[str | Path] = (),
     joint_limits: dict[str, tuple[float, float]] | None = None,
     sphere_options: dict | None = None,
+    sphere_cache: bool | str | Path = False,
 ) -> Robot:
     """A built-in robot name (``planar3``, ``panda``) or a URDF file.
 
@@ -162,7 +163,7 @@ def load_robot(
     try:
         return Robot.from_urdf(path, end_effector, bodies, task_axes=task_axes or (0, 1, 2),
                                fixed_joints=fixed_joints or None, package_dirs=list(package_dirs),
-                               limits=joint_limits or None, sphere_options=sphere_options)
+                               limits=joint_limits or None, sphere_options=sphere_options, sphere_cache=sphere_cache)
     except (ValueError, KeyError, IndexError, AttributeError, TypeError) as exc:
         input_error(f"robot URDF: {path}: {exc}")
 

@@ -160,6 +160,7 @@ class Robot:
         sphere_options: Mapping | None = None,
         package_dirs: Mapping[str, str | Path] | Sequence[str | Path] | None = None,
         limits: Mapping[str, Sequence[float]] | None = None,
+        sphere_cache: bool | str | Path = False,
     ) -> "Robot":
         """Load a URDF file (any XML encoding). ``body_spheres`` is a :class:`BodySpheres`, a list
         of entries for :meth:`BodySpheres.from_spec`, a YAML file (see :meth:`BodySpheres.load`),
@@ -172,7 +173,8 @@ class Robot:
         points the end effector alone is checked for collision. ``fixed_joints`` ``{joint:
         value}`` turns joints into fixed ones (:func:`fix_joints`), e.g. a gripper's fingers;
         ``limits`` ``{joint: (lower, upper)}`` sets joint limits (:func:`set_joint_limits`), e.g.
-        for a joint whose URDF gives none."""
+        for a joint whose URDF gives none. ``sphere_cache`` keeps fitted spheres on disk across
+        runs (True: the user's cache folder, or a folder; :mod:`tgo.robot.spheres.fit_cache`)."""
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"robot: URDF file not found: {path}")
@@ -187,7 +189,7 @@ class Robot:
         if isinstance(body_spheres, Mapping) or (isinstance(body_spheres, str) and body_spheres == "auto"):
             options = {**dict(sphere_options or {}), **(dict(body_spheres) if isinstance(body_spheres, Mapping) else {})}
             cfg, cover = split_options(options)
-            sphere_fit = fit_urdf(urdf, base_dir=path.parent, package_dirs=package_dirs, config=cfg, **cover)
+            sphere_fit = fit_urdf(urdf, base_dir=path.parent, package_dirs=package_dirs, config=cfg, cache=sphere_cache, **cover)
             body = sphere_fit.body
         elif isinstance(body_spheres, (str, Path)):
             body = BodySpheres.load(body_spheres)
