@@ -3,7 +3,7 @@
 #   python scripts/bench.py quick=true      # reduced sizes and repeats, a few minutes
 #   python scripts/bench.py device=cuda dtype=float32
 quick: false
-only: null               # a list of items that stand alone (banded_solve, broad_phase, ur5_example, urdf_info, panda_tuning) to run by themselves
+only: null               # a list of items that stand alone (banded_solve, broad_phase, ur5_example, urdf_info, panda_tuning, peer) to run by themselves
 device: cpu
 dtype: float64
 threads: 2

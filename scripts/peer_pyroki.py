@@ -4,6 +4,7 @@
     python scripts/peer_pyroki.py                       # scenes early and late, JSON on stdout
     python scripts/peer_pyroki.py --scene late --iterations 100 --repeats 5
     python scripts/peer_pyroki.py --trajectory --out pyroki.json
+    python scripts/peer_pyroki.py --precision float32 --linear-solver dense_cholesky
 
 Logic and formulation: :mod:`tgo.experiments.bench.peer`. The machine may be shared and noisy:
 quote timings from one run.
@@ -26,6 +27,10 @@ def main(argv=None) -> int:
     parser.add_argument("--iterations", type=int, default=100, help="jaxls max_iterations (default 100)")
     parser.add_argument("--repeats", type=int, default=3, help="timed solves after compilation (default 3)")
     parser.add_argument("--collision-weight", type=float, default=None, help="override the collision weight")
+    parser.add_argument("--precision", choices=["float32", "float64"], default="float64",
+                        help="JAX's precision for this process (default float64; PyRoki's own default is float32)")
+    parser.add_argument("--linear-solver", choices=["conjugate_gradient", "dense_cholesky"], default="conjugate_gradient",
+                        help="jaxls' linear solver (default conjugate_gradient, jaxls' own; dense_cholesky fails in float64)")
     parser.add_argument("--trajectory", action="store_true", help="include the planned trajectory (60 × 3)")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON to this file")
     args = parser.parse_args(argv)
@@ -35,7 +40,8 @@ def main(argv=None) -> int:
     weights = None if args.collision_weight is None else {"collision": args.collision_weight}
     results = {}
     for scene in args.scene or ["early", "late"]:
-        out = plan_planar_pyroki(scene, max_iterations=args.iterations, repeats=args.repeats, weights=weights)
+        out = plan_planar_pyroki(scene, max_iterations=args.iterations, repeats=args.repeats, weights=weights,
+                                 precision=args.precision, linear_solver=args.linear_solver)
         if not args.trajectory:
             out.pop("trajectory")
         results[scene] = out

@@ -85,3 +85,22 @@ def test_small_plan_keeps_start_and_goal():
     assert out["smoothness"] == pytest.approx(float(smoothness(t)[0]), rel=1e-12)
     # a few LM steps already reduce jaxls' cost
     assert out["cost_final"] < out["cost_initial"]
+
+
+@pytest.mark.slow
+def test_pyroki_at_its_own_defaults_runs_in_float32_in_its_own_process():
+    """The "defaults" variant (JAX's float32, jaxls' default linear solver) runs in a process of
+    its own, so this process keeps its precision, and is judged by tgo's check as the others."""
+    import jax
+
+    from tgo.experiments.bench.peer import PEER_VARIANTS, plan_in_subprocess
+
+    before = bool(jax.config.read("jax_enable_x64"))
+    out = plan_in_subprocess("early", "defaults", max_iterations=5, repeats=1)
+    assert bool(jax.config.read("jax_enable_x64")) == before
+    assert out["variant"] == "defaults" and out["dtype"] == "float32"
+    assert out["settings"]["linear_solver"] == PEER_VARIANTS["defaults"]["linear_solver"] == "conjugate_gradient"
+    assert out["settings"]["precision"] == "float32" and 0 < out["iterations"] <= 5
+    assert "trajectory" not in out and out["cost_final"] < out["cost_initial"]
+    with pytest.raises(ValueError, match="variant"):
+        plan_in_subprocess("early", "fastest")

@@ -43,13 +43,12 @@ the plans of both scenes collision-free under tgo's dense check with a clearance
 that of tgo's own plans (on scene ``early``, 100 leaves the plan in collision, 300 clears the
 obstacle by about 1 cm, 1000 by about 3 cm; larger weights trade smoothness for clearance).
 
-Solver: jaxls' defaults (``TrustRegionConfig()``, ``TerminationConfig`` with ``max_iterations``,
-the conjugate-gradient linear solver with its block-Jacobi preconditioner). JAX runs in float64
-(``jax_enable_x64`` is switched on, for the whole process, when a plan is made). Two limits of
-the packages shape this: jaxls' ``dense_cholesky`` linear solver fails under float64 (its
-index arrays mix int32 and int64) and ``cholmod`` needs scikit-sparse, so the conjugate-gradient
-solver is the one used; and ``compute_world_collision_distance`` takes one configuration at a
-time, so the sub-sample residuals map it over the interpolants with ``jax.vmap``.
+Solver: jaxls' Levenberg–Marquardt with its ``TrustRegionConfig()`` and ``TerminationConfig``
+(``max_iterations``), in one of :data:`PEER_VARIANTS`: ``defaults`` as PyRoki's trajectory
+example runs it (JAX's float32, jaxls' default conjugate-gradient solver), ``dense_cholesky`` (as
+its IK examples), ``float64`` (x64 on, conjugate gradient: jaxls' dense Cholesky fails under
+float64, its index arrays mixing int32 and int64). ``compute_world_collision_distance`` takes one
+configuration at a time, so the sub-sample residuals map it over the interpolants (``jax.vmap``).
 
 Timings: ``compile_s`` is the first solve (JIT tracing and compilation plus one solve),
 ``solve_s`` the median of ``repeats`` further solves of the same analysed problem from the same
@@ -61,13 +60,12 @@ one of jaxls' termination criteria (cost, gradient, parameter) stopped the solve
 
 Example::
 
-    from tgo.experiments.bench.peer import plan_planar_pyroki, pyroki_available
-    if pyroki_available():
-        result = plan_planar_pyroki("early")
-        result["collision_free"], result["smoothness"], result["solve_s"]
+    from tgo.experiments.bench.peer import plan_in_subprocess, pyroki_available
+    if pyroki_available():                                      # pip install -e '.[peer]'
+        result = plan_in_subprocess("early", "defaults")       # PyRoki's own float32 and solver
+        result["collision_free"], result["smoothness"], result["solve_s"], result["compile_s"]
 
-Install the extra with ``pip install -e '.[peer]'`` (``almond-pyroki``, ``almond-jaxls``,
-``jax``). This module imports without it; only the functions below need it.
+This module imports without the extra (``almond-pyroki``, ``almond-jaxls``, ``jax``).
 """
 
 from __future__ import annotations
@@ -82,21 +80,22 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = [
-    "PEER_PACKAGES",
-    "DEFAULT_WEIGHTS",
-    "pyroki_available",
-    "PyrokiPlanar",
-    "pyroki_model",
-    "pyroki_body_centers",
-    "obstacle_geometry",
-    "build_pyroki_problem",
-    "plan_planar_pyroki",
-]
+__all__ = ["PEER_PACKAGES", "DEFAULT_WEIGHTS", "pyroki_available", "PyrokiPlanar", "pyroki_model",
+           "pyroki_body_centers", "obstacle_geometry", "build_pyroki_problem", "plan_planar_pyroki", "plan_in_subprocess",
+           "PEER_VARIANTS"]
 
 # Python modules the peer planner needs (pip packages: almond-pyroki, almond-jaxls, jax).
 PEER_PACKAGES = ("jax", "jaxls", "pyroki", "yourdfpy")
 DEFAULT_WEIGHTS = {"smooth": 1.0, "collision": 1000.0, "limits": 100.0}
+PRECISIONS = ("float32", "float64")
+# PyRoki as it is run: its trajectory-optimization example leaves JAX at float32 and jaxls at its
+# default linear solver (conjugate gradient); its IK examples ask for the dense Cholesky solve.
+# Each variant runs in a process of its own (JAX's precision is process-wide).
+PEER_VARIANTS = {
+    "defaults": {"precision": "float32", "linear_solver": "conjugate_gradient"},
+    "dense_cholesky": {"precision": "float32", "linear_solver": "dense_cholesky"},
+    "float64": {"precision": "float64", "linear_solver": "conjugate_gradient"},
+}
 TERMINATION_NAMES = ("cost", "gradient", "parameter")
 
 
@@ -105,14 +104,22 @@ def pyroki_available() -> bool:
     return all(importlib.util.find_spec(name) is not None for name in PEER_PACKAGES)
 
 
-def _jax():
-    """JAX in float64 (process-wide), imported on first use."""
+def _jax(precision: str | None = None):
+    """JAX, imported on first use; ``precision`` "float64" switches ``jax_enable_x64`` on and
+    "float32" off, for the whole process (None: as the last call set it, float64 at first)."""
     if not pyroki_available():
         raise ImportError("the PyRoki peer planner needs the 'peer' extra: pip install 'tgo[peer]'")
     import jax
 
-    jax.config.update("jax_enable_x64", True)
+    precision = _PRECISION[0] if precision is None else precision
+    if precision not in PRECISIONS:
+        raise ValueError(f"pyroki peer: precision: expected one of {PRECISIONS}, got {precision!r}")
+    _PRECISION[0] = precision
+    jax.config.update("jax_enable_x64", precision == "float64")
     return jax
+
+
+_PRECISION = ["float64"]  # JAX's precision in this process, as the peer last set it
 
 
 def _quiet():
@@ -208,7 +215,7 @@ def build_pyroki_problem(model: PyrokiPlanar, init: np.ndarray, obstacles, weigh
     import pyroki as pk
 
     w = {**DEFAULT_WEIGHTS, **(weights or {})}
-    init = np.asarray(init, dtype=np.float64)
+    init = np.asarray(init, dtype=np.float64)  # jnp.asarray keeps JAX's own precision
     N, D = init.shape
     if N < 4:
         raise ValueError(f"pyroki peer: expected at least 4 waypoints, got {N}")
@@ -247,7 +254,7 @@ def build_pyroki_problem(model: PyrokiPlanar, init: np.ndarray, obstacles, weigh
         pk.costs.limit_cost(robot_b, interior, w["limits"]),
     ]
     if subsamples > 1:
-        alphas = jnp.arange(1, subsamples, dtype=jnp.float64) / subsamples
+        alphas = jnp.arange(1, subsamples) / subsamples  # JAX's float dtype: float32 unless x64 is on
         seg = lambda a, b: segment_collision(robot_b, coll_b, a, b, world_b, alphas[None], margin, w["collision"])
         costs += [
             seg(start[None], Var(ids(1, 2))),  # segment 0: from the fixed start
@@ -273,7 +280,8 @@ def _versions() -> dict:
 
 def plan_planar_pyroki(scene: str = "early", max_iterations: int = 100, repeats: int = 3, *,
                        weights: dict | None = None, margin: float = 0.05, subsamples: int = 4,
-                       linear_solver: str = "conjugate_gradient", check_resolution: int = 10) -> dict:
+                       linear_solver: str = "conjugate_gradient", check_resolution: int = 10,
+                       precision: str = "float64") -> dict:
     """Solve tgo's planar problem ``scene`` (``early`` or ``late``) with PyRoki/jaxls
     Levenberg–Marquardt from tgo's initial trajectory, and judge the plan with tgo's metrics.
 
@@ -282,12 +290,13 @@ def plan_planar_pyroki(scene: str = "early", max_iterations: int = 100, repeats:
     ``setup_s``, ``collision_free`` and ``min_clearance`` (tgo's dense check at
     ``check_resolution`` samples per segment), ``smoothness`` (Σ‖q̈‖²), ``within_limits``,
     the initial trajectory's smoothness and clearance, the costs, ``trajectory`` (N × D), the
-    ``settings`` used, the ``dtype`` and package ``versions``."""
+    ``settings`` used, the ``dtype`` and package ``versions``. ``precision`` sets JAX's for the
+    whole process (see :data:`PEER_VARIANTS` and :func:`plan_in_subprocess`)."""
     if scene not in ("early", "late"):
         raise ValueError(f"pyroki peer: expected scene 'early' or 'late', got '{scene}'")
     if max_iterations < 1 or repeats < 1:
         raise ValueError(f"pyroki peer: expected max_iterations >= 1 and repeats >= 1, got {max_iterations}, {repeats}")
-    jax = _jax()
+    jax = _jax(precision)
     jnp = jax.numpy
     import jaxls
     import pyroki  # noqa: F401  (imported before the set-up is timed)
@@ -377,6 +386,7 @@ def plan_planar_pyroki(scene: str = "early", max_iterations: int = 100, repeats:
             "subsamples": int(subsamples),
             "check_resolution": int(check_resolution),
             "linear_solver": linear_solver,
+            "precision": precision,
             "trust_region": {k: float(getattr(trust_region, k)) for k in
                              ("lambda_initial", "lambda_factor", "lambda_min", "lambda_max", "step_quality_min")},
             "termination": {k: float(getattr(termination, k)) for k in
@@ -385,3 +395,26 @@ def plan_planar_pyroki(scene: str = "early", max_iterations: int = 100, repeats:
         },
         "versions": _versions(),
     }
+
+
+def plan_in_subprocess(scene: str, variant: str = "defaults", timeout_s: float = 900.0, **options) -> dict:
+    """:func:`plan_planar_pyroki` of ``scene`` with the settings of :data:`PEER_VARIANTS`
+    ``variant`` (and ``options``), in a fresh Python process, so that each variant gets JAX's
+    precision and its own JIT compile; returns its dict (without the trajectory)."""
+    import json
+    import subprocess
+    import sys
+
+    if variant not in PEER_VARIANTS:
+        raise ValueError(f"pyroki peer: variant: expected one of {sorted(PEER_VARIANTS)}, got {variant!r}")
+    kwargs = {**PEER_VARIANTS[variant], **options}
+    code = ("import json, sys; from tgo.experiments.bench.peer import plan_planar_pyroki; "
+            "r = plan_planar_pyroki(*json.loads(sys.argv[1]), **json.loads(sys.argv[2])); r.pop('trajectory'); "
+            "print('PEER ' + json.dumps(r))")
+    done = subprocess.run([sys.executable, "-c", code, json.dumps([scene]), json.dumps(kwargs)], capture_output=True,
+                          text=True, timeout=timeout_s)
+    lines = [l for l in done.stdout.splitlines() if l.startswith("PEER ")]
+    if done.returncode != 0 or not lines:
+        tail = " ".join((done.stderr or done.stdout).split()[-40:])
+        raise RuntimeError(f"pyroki peer ({scene}, {variant}) failed with exit {done.returncode}: {tail}")
+    return {"variant": variant, **json.loads(lines[-1][len("PEER "):])}

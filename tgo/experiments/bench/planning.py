@@ -106,9 +106,10 @@ def bench_compiled_plans(cases: dict, repeats: int, device) -> dict:
 
 def bench_peer(convergence: dict, cases) -> dict:
     """PyRoki (Levenberg–Marquardt in JAX, :mod:`tgo.experiments.bench.peer`) on the planar Fig. 2
-    scenes, beside tgo's and CHOMP's LM plans of the convergence item of the same run, all
-    judged by tgo's dense check. Skipped (with the reason) where the ``peer`` extra is not
-    installed."""
+    scenes, in each of :data:`~tgo.experiments.bench.peer.PEER_VARIANTS` (``defaults``: as PyRoki's
+    own trajectory example runs it), each in a process of its own with its JIT compile timed
+    apart, beside tgo's and CHOMP's LM plans of the convergence item of the same run, all judged
+    by tgo's dense check. Skipped (with the reason) where the ``peer`` extra is not installed."""
     from tgo.experiments.bench import peer
 
     if not peer.pyroki_available():
@@ -117,12 +118,13 @@ def bench_peer(convergence: dict, cases) -> dict:
     for case in cases:
         if case not in ("planar_early", "planar_late"):
             continue
-        row = {"pyroki": peer.plan_planar_pyroki(case.split("_", 1)[1])}
+        row = {f"pyroki_{v}": peer.plan_in_subprocess(case.split("_", 1)[1], v) for v in peer.PEER_VARIANTS}
         for method in ("tgo", "chomp"):
             lm = convergence.get(f"{case}_{method}", {}).get("lm")
             if lm:
                 row[f"{method}_lm_time_s"] = lm["time_s"]
-                row[f"{method}_over_pyroki_time"] = lm["time_s"] / row["pyroki"]["solve_s"]
+                for v in peer.PEER_VARIANTS:
+                    row[f"{method}_over_pyroki_{v}_time"] = lm["time_s"] / row[f"pyroki_{v}"]["solve_s"]
         out[case] = row
     return out
 

@@ -97,6 +97,7 @@ def run(cfg, progress: Callable[[str], None] = print) -> dict:
             "ur5_example": lambda: bench_ur5_example(max(1, repeats // 3)),
             "urdf_info": lambda: bench_urdf_info(max(1, repeats // 3)),
             "panda_tuning": lambda: bench_panda_tuning(quick),
+            "peer": lambda: _peer_alone(cfg, dtype, device),
         }
         unknown = sorted(set(only) - set(alone))
         if unknown:
@@ -276,12 +277,23 @@ def _compiled_plans_row(k: str, v: dict) -> str:
             f"{v['compiled']['waypoint_iters_per_s']:.0f} waypoint-iterations/s")
 
 
+def _peer_alone(cfg, dtype, device) -> dict:
+    """The peer item by itself: the convergence item's LM plans of the planar scenes, then PyRoki."""
+    conv, planar = cfg.convergence, ["planar_early", "planar_late"]
+    lm = bench_convergence(convergence_cases(planar, dtype, device), list(conv.methods),
+                           int(conv.quick_covariant_iterations), int(conv.repeats), device)
+    return {"convergence": lm, **bench_peer(lm, planar)}
+
+
 def _peer_row(k: str, v) -> str:
     if not isinstance(v, dict):
         return f"peer: {v}"
-    r = v["pyroki"]
-    return (f"peer {k}: PyRoki {r['iterations']} it, {r['solve_s']:.3f} s (compile {r['compile_s']:.1f} s), "
-            f"collision-free {r['collision_free']}; tgo/PyRoki time {v.get('tgo_over_pyroki_time', float('nan')):.3f}")
+    if k == "convergence":  # only=[peer]: the LM plans it compares with
+        return "peer: " + ", ".join(f"{c} {r['lm']['time_s']:.3f} s" for c, r in v.items())
+    parts = [f"{name[len('pyroki_'):]} {r['iterations']} it {r['solve_s']:.3f} s (compile {r['compile_s']:.1f} s, "
+             f"{'free' if r['collision_free'] else 'COLLIDES'}), tgo/PyRoki {v.get('tgo_over_' + name + '_time', float('nan')):.3f}"
+             for name, r in v.items() if name.startswith("pyroki_")]
+    return f"peer {k}: PyRoki " + "; ".join(parts)
 
 
 def _bookshelf_row(k: str, v: dict) -> str:
