@@ -68,12 +68,13 @@ def readme_plan():
     return robot, scene, tgo.Planner(robot, cfg).plan(guide.mean_q, scene, guide)
 
 
-def check_written_timing(out, velocity, acceleration, tolerance: float = 0.01, active: float = 0.02) -> dict:
+def check_written_timing(out, velocity, acceleration, tolerance: float = 0.01, active: float = 0.02,
+                         timing: dict | None = None) -> dict:
     """Checks of a timed trajectory written into ``out`` (trajectory.csv, metrics.json), from the
     CSV's positions alone: finite differences at its rate stay within ``velocity`` and
     ``acceleration`` (D,) (+ ``tolerance``, relative), some limit is reached within ``active``
-    over part of the motion, and the duration is at least the lower bound the metrics report.
-    Returns the metrics' timing."""
+    over part of the motion, and the duration is at least the lower bound the metrics report
+    (``timing``, default: metrics.json's ``timing`` in ``out``). Returns that timing."""
     import json
 
     import numpy as np
@@ -92,6 +93,6 @@ def check_written_timing(out, velocity, acceleration, tolerance: float = 0.01, a
     assert a_frac.max() <= 1 + tolerance, a_frac.max(0)
     at_limit = (v_frac[1:] >= 1 - active) | (a_frac >= 1 - active)
     assert at_limit.any(), (v_frac.max(0), a_frac.max(0))
-    timing = json.loads((out / "metrics.json").read_text())["timing"]
+    timing = json.loads((out / "metrics.json").read_text())["timing"] if timing is None else timing
     assert timing["duration_s"] == t[-1] and timing["duration_s"] >= timing["lower_bound_s"] > 0
     return timing

@@ -18,6 +18,7 @@ from tgo.experiments.planar import run
 from tgo.timing.export import read_timed_csv
 from tgo.viz.blueprint import read_blueprint
 from tgo.viz.recording import read_recording
+from common import check_written_timing
 from config_errors import assert_composition_fails
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -149,14 +150,11 @@ def test_timed_plans_keep_the_limits_and_are_written_only_when_enabled(tmp_path)
     for m in ("tgo", "chomp"):
         assert (on / "timed" / m / "trajectory.csv").is_file() and (on / "timed" / m / "trajectory.npz").is_file()
         assert all((on / f).exists() for f in metrics["timed"][m]["files"])
-    t, q, _, _ = read_timed_csv(on / "timed" / "tgo" / "trajectory.csv", ["joint1", "joint2", "joint3"])
-    dt = np.diff(t)
-    assert np.allclose(dt, 1e-3)
-    velocity = np.diff(q, axis=0) / dt[:, None]
-    acceleration = np.diff(velocity, axis=0) / dt[1:, None]
-    assert np.abs(velocity).max() <= 1.01 * PLANAR3_VELOCITY
-    assert np.abs(acceleration).max() <= 1.01 * PLANAR3_ACCELERATION
-    timing = metrics["timed"]["tgo"]["timing"]
+    t, _, _, _ = read_timed_csv(on / "timed" / "tgo" / "trajectory.csv", ["joint1", "joint2", "joint3"])
+    assert np.allclose(np.diff(t), 1e-3)
+    # finite differences within 1.01 x the limits, a limit active, the duration above its lower bound
+    timing = check_written_timing(on / "timed" / "tgo", np.full(3, PLANAR3_VELOCITY), np.full(3, PLANAR3_ACCELERATION),
+                                  timing=metrics["timed"]["tgo"]["timing"])
     assert timing["rate_hz"] == 1000.0 and timing["duration_s"] >= timing["lower_bound_s"] > 0
     assert metrics["timed"]["tgo"]["check"]["within_velocity_limits"]
 

@@ -23,12 +23,11 @@ Example::
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Sequence
 
 from tgo.inputs.files import input_error, read_yaml
-from tgo.timing.limits import MotionLimits, motion_limits
+from tgo.timing.limits import MotionLimits, motion_limits, positive_limit
 
 __all__ = ["load_motion_limits", "parse_limit_items"]
 
@@ -37,12 +36,9 @@ _KEYS = ("velocity", "velocity_scale", "acceleration", "acceleration_scale")
 
 def _number(text, what: str) -> float:
     try:
-        v = float(text)
-    except (TypeError, ValueError):
-        input_error(f"{what}: expected a positive number, got {text!r}")
-    if not (math.isfinite(v) and v > 0):
-        input_error(f"{what}: expected a positive finite number, got {text!r}")
-    return v
+        return positive_limit(text, what)
+    except ValueError as exc:
+        input_error(str(exc))
 
 
 def parse_limit_items(items: Sequence[str], flag: str, joints: Sequence[str]) -> tuple[dict | None, float | None]:

@@ -24,7 +24,7 @@ from typing import Mapping, Sequence, Union
 
 import numpy as np
 
-__all__ = ["DEFAULT_ACCELERATION_PER_VELOCITY", "MotionLimits", "motion_limits"]
+__all__ = ["DEFAULT_ACCELERATION_PER_VELOCITY", "MotionLimits", "motion_limits", "positive_limit"]
 
 DEFAULT_ACCELERATION_PER_VELOCITY = 2.0  # 1/s: full speed in 0.5 s where no acceleration limit is given
 
@@ -58,7 +58,8 @@ class MotionLimits:
                 f"{words(self.acceleration_source, f'the default ({DEFAULT_ACCELERATION_PER_VELOCITY:g} x velocity per s)')}")
 
 
-def _positive(value, what: str) -> float:
+def positive_limit(value, what: str) -> float:
+    """``value`` as a float, or ValueError starting with ``what`` unless it is positive and finite."""
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -77,14 +78,14 @@ def _given(spec: LimitSpec, names: Sequence[str], what: str, unit: str) -> list[
         unknown = [k for k in spec if k not in names]
         if unknown:
             raise ValueError(f"{what}: no joint named '{unknown[0]}', expected one of {list(names)}")
-        return [None if n not in spec else _positive(spec[n], f"{what} of joint '{n}' ({unit})") for n in names]
+        return [None if n not in spec else positive_limit(spec[n], f"{what} of joint '{n}' ({unit})") for n in names]
     if isinstance(spec, (int, float, np.floating, np.integer)):
-        v = _positive(spec, f"{what} ({unit})")
+        v = positive_limit(spec, f"{what} ({unit})")
         return [v] * len(names)
     values = list(spec)
     if len(values) != len(names):
         raise ValueError(f"{what}: expected {len(names)} values (one per joint {list(names)}), got {len(values)}")
-    return [_positive(v, f"{what} of joint '{n}' ({unit})") for n, v in zip(names, values)]
+    return [positive_limit(v, f"{what} of joint '{n}' ({unit})") for n, v in zip(names, values)]
 
 
 def motion_limits(
@@ -102,8 +103,8 @@ def motion_limits(
     robot lacks, or a joint with no velocity limit from either source (the message says how to
     pass one)."""
     names = tuple(robot.joint_names)
-    vs = _positive(velocity_scale, "velocity scale")
-    acs = _positive(acceleration_scale, "acceleration scale")
+    vs = positive_limit(velocity_scale, "velocity scale")
+    acs = positive_limit(acceleration_scale, "acceleration scale")
     urdf_v = robot.max_velocity.tolist()
     given_v = _given(velocity, names, "velocity limit", "rad/s or m/s")
     given_a = _given(acceleration, names, "acceleration limit", "rad/s² or m/s²")

@@ -69,22 +69,16 @@ class TimedTrajectory:
 
     def path_state(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """s, ṡ, s̈ at times ``t`` (s, clipped to [0, duration])."""
-        ss, sd, ts, u = self._grid
-        t = np.clip(np.asarray(t, dtype=np.float64), 0.0, ts[-1])
-        k = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(u) - 1)
-        dt = t - ts[k]
-        s = np.clip(ss[k] + sd[k] * dt + 0.5 * u[k] * dt * dt, ss[0], ss[-1])
-        return s, np.maximum(sd[k] + u[k] * dt, 0.0), u[k]
+        return _path_state(self._grid, t)
 
     def at(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, q̇, q̈ (..., D) at times ``t`` (...,) in s."""
-        s, sd, sdd = self.path_state(t)
-        d1, d2 = self._spline(s, 1), self._spline(s, 2)
-        return self._spline(s), d1 * sd[..., None], d2 * (sd * sd)[..., None] + d1 * sdd[..., None]
+        return _evaluate(self._spline, self._grid, t)
 
     def peak_fractions(self) -> tuple[np.ndarray, np.ndarray]:
         """Per joint (D,), the peak |q̇| and |q̈| over the grid's check points as fractions of the limits."""
-        vel, acc = _grid_extremes(self._spline, *self._grid)
+        ss, sd, _, u = self._grid
+        vel, acc = _grid_extremes(self._spline, ss, sd, u)
         return vel / self.limits.velocity, acc / self.limits.acceleration
 
     def active_fraction(self, fraction: float = ACTIVE_FRACTION) -> float:
@@ -111,7 +105,24 @@ class TimedTrajectory:
         }
 
 
-def _grid_extremes(spline, ss, sd, ts, u) -> tuple[np.ndarray, np.ndarray]:
+def _path_state(grid, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """s, ṡ, s̈ at times ``t`` of the grid (s, ṡ, t, s̈): s̈ constant within each interval."""
+    ss, sd, ts, u = grid
+    t = np.clip(np.asarray(t, dtype=np.float64), 0.0, ts[-1])
+    k = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(u) - 1)
+    dt = t - ts[k]
+    s = np.clip(ss[k] + sd[k] * dt + 0.5 * u[k] * dt * dt, ss[0], ss[-1])
+    return s, np.maximum(sd[k] + u[k] * dt, 0.0), u[k]
+
+
+def _evaluate(spline, grid, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """q = q(s), q̇ = q′ṡ, q̈ = q″ṡ² + q′s̈ at times ``t``."""
+    s, sd, sdd = _path_state(grid, t)
+    d1, d2 = spline(s, 1), spline(s, 2)
+    return spline(s), d1 * sd[..., None], d2 * (sd * sd)[..., None] + d1 * sdd[..., None]
+
+
+def _grid_extremes(spline, ss, sd, u) -> tuple[np.ndarray, np.ndarray]:
     """Per joint the largest |q̇| and |q̈| on ``_CHECKS_PER_INTERVAL`` points of every grid interval
     (both ends, each with its interval's own s̈): ṡ² is linear in s within an interval."""
     f = np.linspace(0.0, 1.0, _CHECKS_PER_INTERVAL)
@@ -139,10 +150,6 @@ class _Path:
     @property
     def path_interval(self) -> np.ndarray:
         return np.array([0.0, 1.0])
-
-    @property
-    def waypoints(self):
-        return None
 
 
 def _interpolant(robot, q: np.ndarray, s_wp: np.ndarray, interpolation: str):
@@ -234,7 +241,7 @@ def time_parameterize(
     u = (sd[1:] ** 2 - sd[:-1] ** 2) / (2.0 * ds)
 
     # checked again between the grid points, and the duration rounded to whole samples
-    v_peak, a_peak = _grid_extremes(spline, ss, sd, ts, u)
+    v_peak, a_peak = _grid_extremes(spline, ss, sd, u)
     k = max(1.0, float((v_peak / limits.velocity).max()), math.sqrt(float((a_peak / limits.acceleration).max())))
     if min_duration is not None:
         k = max(k, min_duration / ts[-1])
@@ -247,8 +254,7 @@ def time_parameterize(
     dense = spline(np.linspace(0.0, 1.0, (N - 1) * 64 + 1))
     lower = float((np.abs(np.diff(dense, axis=0)).sum(0) / limits.velocity).max())
     grid_state = (ss, sd, ts, u)
-    timed = TimedTrajectory(time, *([None] * 3), float(rate), q, ts[::m].copy(), tuple(robot.joint_names), limits, lower,
-                            kind, float(k), spline, grid_state)
-    qs, qd, qdd = timed.at(time)
+    qs, qd, qdd = _evaluate(spline, grid_state, time)
     qd[0] = qd[-1] = 0.0
-    return dataclasses.replace(timed, q=qs, qd=qd, qdd=qdd)
+    return TimedTrajectory(time, qs, qd, qdd, float(rate), q, ts[::m].copy(), tuple(robot.joint_names), limits, lower,
+                           kind, float(k), spline, grid_state)
